@@ -1,0 +1,1 @@
+"""Controllers of finsim: PID position control, state estimation, inverse gait search."""

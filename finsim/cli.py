@@ -1,0 +1,72 @@
+"""The ``finsim`` command: one subcommand per job.
+
+Each subcommand lives in its own module, which defines
+
+* ``add_arguments(parser: argparse.ArgumentParser) -> None`` and
+* ``run(args: argparse.Namespace) -> int`` (the exit code),
+
+and is imported only when that subcommand runs, so ``finsim --help`` stays fast
+and a missing optional extra only affects the command that needs it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# name -> (module, one-line help)
+COMMANDS: dict[str, tuple[str, str]] = {
+    "tank": ("finsim.tank", "run the virtual test tank over the 864-gait grid and write the data file"),
+    "train": ("finsim.surrogate.train", "train the LSTM or DNN gait-to-thrust forward model"),
+    "evaluate": ("finsim.surrogate.evaluate", "evaluate the forward models beside the paper's numbers"),
+    "export": ("finsim.surrogate.export", "export a forward model (onnx)"),
+    "synthetic": ("finsim.synthetic", "inverse-model benchmark on the paper's synthetic thrust requests"),
+    "closed-loop": ("finsim.closed_loop", "PID position control over 100 random targets in MuJoCo"),
+    "reproduce": ("finsim.reproduce", "the main job: tank, forward models, synthetic and closed-loop results"),
+    "render": ("finsim.render", "render a closed-loop run to MP4 offscreen"),
+    "sweep": ("finsim.sweep", "controller-gain sweep, locally or on a Ray cluster"),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="finsim",
+        description="Physics-in-the-loop simulator for a two-fin flapping-fin UUV.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (_module, help_text) in COMMANDS.items():
+        sub.add_parser(name, help=help_text, add_help=False)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    top = build_parser()
+    if not argv or argv[0] in ("-h", "--help") or argv[0] not in COMMANDS:
+        if argv and argv[0] not in ("-h", "--help"):
+            top.print_usage(sys.stderr)
+            print(f"finsim: unknown command {argv[0]!r}; choose from {', '.join(COMMANDS)}",
+                  file=sys.stderr)
+            return 2
+        top.print_help()
+        return 0
+    name = argv[0]
+    module_name, help_text = COMMANDS[name]
+    module = importlib.import_module(module_name)
+    parser = argparse.ArgumentParser(prog=f"finsim {name}", description=help_text,
+                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    module.add_arguments(parser)
+    args = parser.parse_args(argv[1:])
+    try:
+        return int(module.run(args) or 0)
+    except KeyboardInterrupt:
+        print(f"finsim {name}: interrupted", file=sys.stderr)
+        return 130
+    except (ValueError, FileNotFoundError) as exc:  # user errors: a message, not a traceback
+        print(f"finsim {name}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
