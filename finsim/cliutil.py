@@ -1,0 +1,207 @@
+"""Shared helpers for the ``finsim`` subcommands: flags, TOML configs, progress bars.
+
+Not a step of the data flow; the plumbing every subcommand shares so that the CLI
+reads the same everywhere:
+
+* :func:`add_seed_argument`, :func:`add_out_argument`, :func:`add_config_argument`
+  add the common ``--seed``, ``--out`` and ``--config`` flags with the same names,
+  types and help text in every subcommand;
+* :func:`load_toml` reads a TOML config with errors that name the file (and the
+  line, for a syntax error) instead of a ``tomllib`` traceback;
+* :func:`check_keys`, :func:`get_number`, :func:`get_int`, :func:`get_str`,
+  :func:`get_list` validate one table of a config, each error naming the file, the
+  table, the key, the value found and what is allowed;
+* :func:`progress` is the one tqdm progress bar style (to stderr, disabled with
+  ``FINSIM_NO_PROGRESS=1`` for logs).
+
+Help text convention: every flag has help; a flag with a physical quantity says its
+unit in the help (``"duration of the clip, s"``) and, where it has one, the unit is
+also in the flag name (``--seconds``, ``--kp-n-per-m``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import tomllib
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+_MISSING = object()
+
+
+# --------------------------------------------------------------------------- flags
+def add_seed_argument(parser: argparse.ArgumentParser, default: int = 0,
+                      what: str = "the run") -> None:
+    """Add ``--seed INT`` (``args.seed``): seed of every random draw in ``what``."""
+    parser.add_argument("--seed", type=int, default=default,
+                        help=f"seed of every random draw in {what} (integer >= 0); "
+                             "same seed, same output")
+
+
+def add_out_argument(parser: argparse.ArgumentParser, default: str | None,
+                     what: str = "output folder") -> None:
+    """Add ``--out PATH`` (``args.out``, a :class:`pathlib.Path` or None)."""
+    parser.add_argument("--out", type=Path, default=None if default is None else Path(default),
+                        help=f"{what} (created if missing)")
+
+
+def add_config_argument(parser: argparse.ArgumentParser, positional: bool = False,
+                        what: str = "settings") -> None:
+    """Add a TOML config: ``--config PATH`` or a positional ``CONFIG`` (``args.config``)."""
+    help_text = f"TOML file with the {what} (see docs)"
+    if positional:
+        parser.add_argument("config", type=Path, metavar="CONFIG.toml", help=help_text)
+    else:
+        parser.add_argument("--config", type=Path, default=None, metavar="CONFIG.toml",
+                            help=help_text + "; flags given on the command line win")
+
+
+def check_seed(seed: int, name: str = "--seed") -> int:
+    """Return ``seed`` if it is an integer >= 0, else raise ``ValueError`` naming ``name``."""
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ValueError(f"{name} = {seed!r}: must be an integer >= 0")
+    return seed
+
+
+# -------------------------------------------------------------------------- config
+def load_toml(path: str | os.PathLike) -> dict[str, Any]:
+    """Read a TOML file into a dict.
+
+    Raises:
+      FileNotFoundError: the file does not exist (message names it).
+      ValueError: the file is not valid TOML (message names the file and the
+        parser's line and column) or not UTF-8.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"config file {str(path)!r} does not exist")
+    try:
+        with path.open("rb") as fh:
+            return tomllib.load(fh)
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"config file {str(path)!r} is not valid TOML: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"config file {str(path)!r} is not UTF-8 text: {exc}") from None
+
+
+def _where(source: str | os.PathLike | None, table: str) -> str:
+    src = f"{str(source)!r} " if source is not None else ""
+    return f"{src}[{table}]" if table else (src.strip() or "config")
+
+
+def check_keys(table: Mapping[str, Any], allowed: Iterable[str], table_name: str,
+               source: str | os.PathLike | None = None) -> None:
+    """Raise ``ValueError`` if ``table`` has a key not in ``allowed`` (catches typos)."""
+    allowed = list(allowed)
+    unknown = sorted(set(table) - set(allowed))
+    if unknown:
+        raise ValueError(f"{_where(source, table_name)}: unknown key(s) {unknown}; "
+                         f"allowed: {sorted(allowed)}")
+
+
+def get_table(config: Mapping[str, Any], name: str, source=None,
+              required: bool = False) -> dict[str, Any]:
+    """The sub-table ``config[name]`` (``{}`` when absent and not ``required``)."""
+    if name not in config:
+        if required:
+            raise ValueError(f"{_where(source, '')}: missing table [{name}]")
+        return {}
+    value = config[name]
+    if not isinstance(value, Mapping):
+        raise ValueError(f"{_where(source, '')}: {name} must be a table [{name}], "
+                         f"got {type(value).__name__} {value!r}")
+    return dict(value)
+
+
+def get_number(table: Mapping[str, Any], key: str, table_name: str, default: Any = _MISSING,
+               source=None, minimum: float | None = None, maximum: float | None = None,
+               exclusive_minimum: bool = False) -> float:
+    """A finite number ``table[key]`` within ``[minimum, maximum]``, as float.
+
+    Raises ``ValueError`` naming the file, table, key, the value and the allowed range.
+    """
+    if key not in table:
+        if default is _MISSING:
+            raise ValueError(f"{_where(source, table_name)}: missing key {key!r}")
+        return default
+    value = table[key]
+    where = f"{_where(source, table_name)}: {key} = {value!r}"
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ValueError(f"{where}: must be a finite number")
+    _check_range(float(value), where, minimum, maximum, exclusive_minimum)
+    return float(value)
+
+
+def get_int(table: Mapping[str, Any], key: str, table_name: str, default: Any = _MISSING,
+            source=None, minimum: int | None = None, maximum: int | None = None) -> int:
+    """An integer ``table[key]`` within ``[minimum, maximum]``."""
+    if key not in table:
+        if default is _MISSING:
+            raise ValueError(f"{_where(source, table_name)}: missing key {key!r}")
+        return default
+    value = table[key]
+    where = f"{_where(source, table_name)}: {key} = {value!r}"
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ValueError(f"{where}: must be an integer")
+    _check_range(value, where, minimum, maximum, False)
+    return int(value)
+
+
+def get_str(table: Mapping[str, Any], key: str, table_name: str, default: Any = _MISSING,
+            source=None, choices: Sequence[str] | None = None) -> str:
+    """A string ``table[key]``, one of ``choices`` when given."""
+    if key not in table:
+        if default is _MISSING:
+            raise ValueError(f"{_where(source, table_name)}: missing key {key!r}")
+        return default
+    value = table[key]
+    where = f"{_where(source, table_name)}: {key} = {value!r}"
+    if not isinstance(value, str):
+        raise ValueError(f"{where}: must be a string")
+    if choices is not None and value not in choices:
+        raise ValueError(f"{where}: must be one of {list(choices)}")
+    return value
+
+
+def get_list(table: Mapping[str, Any], key: str, table_name: str, default: Any = _MISSING,
+             source=None, min_len: int = 1) -> list[Any]:
+    """A list ``table[key]`` with at least ``min_len`` entries (a scalar becomes ``[x]``)."""
+    if key not in table:
+        if default is _MISSING:
+            raise ValueError(f"{_where(source, table_name)}: missing key {key!r}")
+        return list(default)
+    value = table[key]
+    if not isinstance(value, list):
+        value = [value]
+    if len(value) < min_len:
+        raise ValueError(f"{_where(source, table_name)}: {key} = {value!r}: needs at least "
+                         f"{min_len} entr{'y' if min_len == 1 else 'ies'}")
+    return list(value)
+
+
+def _check_range(value: float, where: str, minimum, maximum, exclusive_minimum: bool) -> None:
+    if minimum is not None:
+        if exclusive_minimum and not value > minimum:
+            raise ValueError(f"{where}: must be > {minimum}")
+        if not exclusive_minimum and not value >= minimum:
+            raise ValueError(f"{where}: must be >= {minimum}")
+    if maximum is not None and not value <= maximum:
+        raise ValueError(f"{where}: must be <= {maximum}")
+
+
+# ------------------------------------------------------------------------ progress
+def progress(iterable: Iterable | None = None, total: int | None = None, desc: str = "",
+             unit: str = "it", initial: int = 0):
+    """The finsim progress bar (tqdm on stderr).
+
+    Disabled when ``FINSIM_NO_PROGRESS`` is set to a non-empty value other than ``0``.
+    """
+    from tqdm.auto import tqdm
+
+    disable = os.environ.get("FINSIM_NO_PROGRESS", "") not in ("", "0")
+    return tqdm(iterable, total=total, desc=desc, unit=unit, initial=initial,
+                file=sys.stderr, disable=disable, dynamic_ncols=True)
