@@ -1,0 +1,63 @@
+"""Inverse model: thrust request, current gait and weights -> next gait.
+
+Step of the data flow: PID -> thrust request -> **inverse model** -> next gait.
+
+``make_searcher(name, forward_model, **options)`` builds a searcher whose
+``search(target_thrust_n, current_gait, w_t, w_k, w_e=0.0, rng=None)`` returns a
+:class:`SearchResult`. Names:
+
+=============== =================================================================
+``mc``          Monte Carlo, 50 samples in a ball (paper)         (monte_carlo.py)
+``hjps``        Hooke-Jeeves pattern search (paper)               (pattern.py)
+``gps``         the paper's GPS: HJPS + search upon failure        (pattern.py)
+``map``         finsim's own: thrust-map warm starts + batched multi-start pattern
+                search                                            (thrust_map.py)
+``nelder-mead`` SciPy Nelder-Mead peer                            (peers.py)
+``powell``      SciPy Powell peer                                 (peers.py)
+``pymoo-ps``    pymoo PatternSearch peer (extra ``peers``)        (peers.py)
+=============== =================================================================
+
+The forward model is any object with ``mean_thrust_n(gaits (n, 4)) -> (n,)`` (and
+``mean_power_w`` for ``w_e > 0``). Design and choices: ``docs/inverse.md``.
+"""
+
+from __future__ import annotations
+
+from controllers.inverse.base import Searcher
+from controllers.inverse.loss import MAX_TARGET_N, Objective, SearchResult
+from controllers.inverse.monte_carlo import MonteCarloSearcher
+from controllers.inverse.pattern import GeneralizedPatternSearcher, PatternSearcher
+from controllers.inverse.peers import PymooPatternSearcher, ScipySearcher
+from controllers.inverse.thrust_map import ThrustMapSearcher
+
+PAPER_SEARCHERS = ("mc", "hjps", "gps")
+OWN_SEARCHERS = ("map",)
+PEER_SEARCHERS = ("nelder-mead", "powell", "pymoo-ps")
+SEARCHERS = PAPER_SEARCHERS + OWN_SEARCHERS + PEER_SEARCHERS
+
+
+def make_searcher(name: str, forward_model, **options) -> Searcher:
+    """Build the searcher ``name`` on ``forward_model`` with keyword ``options``.
+
+    Raises:
+      ValueError: unknown name (the message lists the names) or a bad option (named).
+    """
+    if name == "mc":
+        return MonteCarloSearcher(forward_model, **options)
+    if name == "hjps":
+        return PatternSearcher(forward_model, **options)
+    if name == "gps":
+        return GeneralizedPatternSearcher(forward_model, **options)
+    if name == "map":
+        return ThrustMapSearcher(forward_model, **options)
+    if name == "nelder-mead":
+        return ScipySearcher(forward_model, method="Nelder-Mead", **options)
+    if name == "powell":
+        return ScipySearcher(forward_model, method="Powell", **options)
+    if name == "pymoo-ps":
+        return PymooPatternSearcher(forward_model, **options)
+    raise ValueError(f"unknown searcher {name!r}; choose from {', '.join(SEARCHERS)}")
+
+
+__all__ = ["make_searcher", "SearchResult", "Objective", "Searcher", "SEARCHERS",
+           "PAPER_SEARCHERS", "OWN_SEARCHERS", "PEER_SEARCHERS", "MAX_TARGET_N"]

@@ -1,0 +1,101 @@
+"""Common machinery of the inverse searchers: option checks and the ``search`` entry point.
+
+Step of the data flow: thrust request -> **inverse model** -> next gait.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from controllers.inverse.loss import Objective, SearchResult
+
+
+def check_positive(name: str, value, integer: bool = False, allow_zero: bool = False):
+    """Validate a searcher option; returns it as float (or int with ``integer=True``).
+
+    Raises:
+      ValueError: naming the option, the value and what is allowed.
+    """
+    what = "an integer" if integer else "a number"
+    try:
+        v = float(value)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} = {value!r} is not {what}") from exc
+    ok = math.isfinite(v) and (v >= 0.0 if allow_zero else v > 0.0)
+    if integer and ok:
+        ok = float(v).is_integer()
+    if not ok:
+        bound = ">= 0" if allow_zero else "> 0"
+        raise ValueError(f"{name} = {value!r} is not allowed; expected {what} {bound}")
+    return int(v) if integer else v
+
+
+class Searcher:
+    """Base of every searcher: ``search(target_thrust_n, current_gait, w_t, w_k, w_e, rng)``.
+
+    Subclasses implement ``_run(objective, rng) -> (z_best (4,), n_iterations)`` in the
+    normalised positive half (see :class:`controllers.inverse.loss.Objective`); the base
+    validates the inputs, handles the symmetry and guarantees that the answer is never
+    worse than the start (the projected current gait), which is always evaluated.
+
+    Common options (keyword arguments of ``make_searcher``):
+      max_evals: evaluation budget per search (distinct gaits), int > 0.
+      flow_speed_m_s: flow speed for the efficiency loss, m/s, >= 0 (default 0).
+      power_scale_w: power scale of the efficiency loss at zero flow, W, > 0 (default 1).
+      seed: seed of the generator used when ``search`` gets ``rng=None`` (default 0), so
+        repeated calls with the same inputs give the same answer.
+    """
+
+    name = "base"
+
+    def __init__(self, forward_model, max_evals: int = 400, flow_speed_m_s: float = 0.0,
+                 power_scale_w: float = 1.0, seed: int = 0):
+        if not callable(getattr(forward_model, "mean_thrust_n", None)):
+            raise ValueError(
+                f"forward_model: {type(forward_model).__name__} has no mean_thrust_n(gaits)"
+            )
+        self.forward_model = forward_model
+        self.max_evals = check_positive("max_evals", max_evals, integer=True)
+        self.flow_speed_m_s = check_positive("flow_speed_m_s", flow_speed_m_s, allow_zero=True)
+        self.power_scale_w = check_positive("power_scale_w", power_scale_w)
+        self.seed = check_positive("seed", seed, integer=True, allow_zero=True)
+
+    def objective(self, target_thrust_n, current_gait, w_t, w_k, w_e=0.0) -> Objective:
+        """The validated :class:`Objective` of one request (raises ``ValueError``)."""
+        return Objective(self.forward_model, target_thrust_n, current_gait, w_t, w_k, w_e,
+                         flow_speed_m_s=self.flow_speed_m_s, power_scale_w=self.power_scale_w,
+                         max_evals=self.max_evals)
+
+    def search(self, target_thrust_n, current_gait, w_t, w_k, w_e=0.0,
+               rng: np.random.Generator | None = None) -> SearchResult:
+        """Find the next gait for a thrust request.
+
+        Args:
+          target_thrust_n: requested mean thrust, N, ``|T| <= 5``.
+          current_gait: ``(4,)`` current gait (``finsim.gait.COLUMNS``), either half.
+          w_t, w_k, w_e: weights of thrust, kinematic and efficiency loss, finite >= 0.
+          rng: ``np.random.Generator`` for randomised searchers; ``None`` uses
+            ``np.random.default_rng(seed)``.
+
+        Returns:
+          :class:`SearchResult`; its gait is inside the bounds and attainable.
+
+        Raises:
+          ValueError: bad target, weight, gait, or ``w_e > 0`` without a power model.
+        """
+        obj = self.objective(target_thrust_n, current_gait, w_t, w_k, w_e)
+        if rng is None:
+            rng = np.random.default_rng(self.seed)
+        elif not isinstance(rng, np.random.Generator):
+            raise ValueError(f"rng = {rng!r} must be a numpy.random.Generator or None")
+        f_start = obj.evaluate(obj.z_start[None])[0]
+        z_best, n_iter = self._run(obj, rng)
+        z_best = np.asarray(z_best, dtype=float).reshape(4)
+        if obj.evaluate(z_best[None])[0] > f_start:
+            z_best = obj.z_start
+        return obj.result(z_best, self.name, n_iter)
+
+    def _run(self, obj: Objective, rng: np.random.Generator):
+        raise NotImplementedError(f"{type(self).__name__} must implement _run")

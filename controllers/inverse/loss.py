@@ -1,0 +1,272 @@
+"""Inverse-model loss and the per-search objective every searcher minimises.
+
+Step of the data flow: thrust request -> **inverse model** -> next gait.
+
+The loss of a proposed gait ``y`` given the current gait ``x`` (paper Eq. 1-3):
+
+    L = w_t * L_t + w_k * L_k + w_e * L_e
+    L_t = |T_target - T_pred(y)|              (N)
+    L_k = || (y - x) / s ||_2                 (step sizes, ``finsim.gait.kinematic_loss``)
+    L_e = efficiency loss (below)             (dimensionless)
+
+Efficiency loss (the paper defines propulsive efficiency ``eta = T U / P`` but sets
+``w_e = 0`` because it has no flow-speed data; finsim's choice, documented in
+``docs/inverse.md``):
+
+* with a flow speed ``U > 0`` (option ``flow_speed_m_s``): ``L_e = 1 - clip(eta, 0, 1)``
+  with ``eta = T_pred U / P_pred``;
+* at ``U = 0`` (the paper's tank, the default) ``eta`` is identically zero and useless,
+  so ``L_e = P_pred / P_scale`` (option ``power_scale_w``, default 1 W): the power the
+  gait costs, in units of ``P_scale``. Lower is better; at a fixed thrust it ranks
+  gaits by thrust per watt.
+
+A non-zero ``w_e`` needs a forward model with ``mean_power_w``; otherwise
+:class:`Objective` raises ``ValueError`` saying so.
+
+Symmetry (``finsim.gait.mirror``): every search runs on the positive half. For a target
+``T < 0`` the objective works with target ``-T`` and the mirrored current gait, and
+:meth:`Objective.result` mirrors the answer back. The kinematic loss is invariant under
+mirroring, so this is exact. ``T = 0`` keeps the current gait's half.
+
+Domain: searchers *project* candidates (``finsim.gait.project_to_domain``: clip to the
+bounds, then clip each amplitude to its attainability line at the candidate's
+frequency) rather than reject them, so every evaluated and every returned gait is inside
+the bounds and attainable. A current gait outside the domain (or of the other half) is
+allowed: the search starts from its projection, while ``L_k`` is always measured from
+the actual current gait.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Final
+
+import numpy as np
+
+from finsim import gait as gait_mod
+
+MAX_TARGET_N: Final = 5.0  # |target| above this is a ValueError (LSTM range is ~1.3 N)
+_KEY_DECIMALS: Final = 9  # rounding of normalised coordinates for the evaluation cache
+
+
+@dataclasses.dataclass(frozen=True)
+class SearchResult:
+    """The answer of one inverse search.
+
+    Losses are those of ``gait`` against the actual current gait and the actual target.
+    """
+
+    gait: np.ndarray  # (4,) proposed gait, finsim.gait.COLUMNS order, in the domain of its half
+    thrust_n: float  # forward-model mean thrust of ``gait``, N (signed)
+    loss: float  # overall loss L = w_t L_t + w_k L_k + w_e L_e
+    thrust_loss_n: float  # L_t = |T_target - thrust_n|, N
+    kinematic_loss: float  # L_k from the current gait, step sizes
+    efficiency_loss: float  # L_e (0.0 when w_e = 0 and no power was evaluated)
+    n_evals: int  # distinct gaits evaluated by the forward model
+    n_calls: int  # batched forward-model calls (mean_thrust_n and mean_power_w)
+    start_loss: float  # loss of the search's start (the projected current gait)
+    searcher: str  # name of the searcher that produced it
+    n_iterations: int = 0  # searcher-specific iteration count (polls, generations, ...)
+
+
+def check_target(target_thrust_n) -> float:
+    """Validate a thrust request; returns it as float.
+
+    Raises:
+      ValueError: not a finite number, or ``|target| > MAX_TARGET_N``.
+    """
+    try:
+        t = float(target_thrust_n)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"target_thrust_n = {target_thrust_n!r} is not a number") from exc
+    if not math.isfinite(t):
+        raise ValueError(f"target_thrust_n = {t} is not finite; expected a thrust in N")
+    if abs(t) > MAX_TARGET_N:
+        raise ValueError(
+            f"target_thrust_n = {t:g} N is out of range; allowed |T| <= {MAX_TARGET_N:g} N"
+        )
+    return t
+
+
+def check_weights(w_t, w_k, w_e) -> tuple[float, float, float]:
+    """Validate the loss weights (finite, >= 0, not all zero).
+
+    Raises:
+      ValueError: naming the weight and its value.
+    """
+    out = []
+    for name, w in (("w_t", w_t), ("w_k", w_k), ("w_e", w_e)):
+        try:
+            v = float(w)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{name} = {w!r} is not a number") from exc
+        if not math.isfinite(v) or v < 0.0:
+            raise ValueError(f"{name} = {v} is not allowed; weights must be finite and >= 0")
+        out.append(v)
+    if sum(out) == 0.0:
+        raise ValueError("w_t, w_k and w_e are all 0; at least one weight must be > 0")
+    return out[0], out[1], out[2]
+
+
+def check_current_gait(current_gait) -> np.ndarray:
+    """Validate the current gait: one finite ``(4,)`` row of either half; returns ``(4,)``.
+
+    Raises:
+      ValueError: wrong shape, non-finite entry, or amplitudes of opposite signs.
+    """
+    g = gait_mod.as_gaits(current_gait, name="current_gait")
+    if g.shape[0] != 1:
+        raise ValueError(f"current_gait: expected one gait of shape (4,), got {g.shape[0]} gaits")
+    if g[0, 2] <= 0.0:
+        raise ValueError(f"current_gait: flap_freq_hz = {g[0, 2]:g} Hz must be > 0")
+    gait_mod.thrust_sign(g)  # raises on mixed-sign amplitudes
+    return g[0].copy()
+
+
+def has_power(forward_model) -> bool:
+    """Whether ``forward_model`` predicts power (``mean_power_w``, and ``has_power`` if given)."""
+    if not callable(getattr(forward_model, "mean_power_w", None)):
+        return False
+    return bool(getattr(forward_model, "has_power", True))
+
+
+def project_z(z) -> np.ndarray:
+    """Project normalised positive-half points ``(k, 4)`` onto the domain (bounds + lines)."""
+    g = gait_mod.from_normalised(np.atleast_2d(z))
+    return gait_mod.to_normalised(gait_mod.project_to_domain(g))
+
+
+class Objective:
+    """The loss of one search, in the normalised positive half, with an evaluation cache.
+
+    Args:
+      forward_model: object with ``mean_thrust_n(gaits (k, 4)) -> (k,)`` (N) and, for
+        ``w_e > 0``, ``mean_power_w(gaits (k, 4)) -> (k,)`` (W).
+      target_thrust_n: requested thrust, N, ``|T| <= MAX_TARGET_N``.
+      current_gait: ``(4,)`` gait of either half (may be outside the domain).
+      w_t, w_k, w_e: loss weights, finite and >= 0.
+      flow_speed_m_s: flow speed for the propulsive efficiency, m/s (>= 0).
+      power_scale_w: power scale of ``L_e`` at zero flow speed, W (> 0).
+      max_evals: evaluation budget; :attr:`exhausted` turns true once reached.
+
+    ``evaluate(z)`` takes normalised, already projected positive-half points ``(k, 4)``,
+    evaluates the ones not in the cache in ONE batched ``mean_thrust_n`` call (plus one
+    ``mean_power_w`` call when ``w_e > 0``) and returns their losses ``(k,)``.
+    """
+
+    def __init__(self, forward_model, target_thrust_n, current_gait, w_t, w_k, w_e=0.0,
+                 flow_speed_m_s: float = 0.0, power_scale_w: float = 1.0,
+                 max_evals: int = 10_000):
+        if not callable(getattr(forward_model, "mean_thrust_n", None)):
+            raise ValueError(
+                f"forward_model: {type(forward_model).__name__} has no mean_thrust_n(gaits)"
+            )
+        self.model = forward_model
+        self.target_n = check_target(target_thrust_n)
+        self.w_t, self.w_k, self.w_e = check_weights(w_t, w_k, w_e)
+        self.current = check_current_gait(current_gait)
+        if self.w_e > 0.0 and not has_power(forward_model):
+            raise ValueError(
+                f"w_e = {self.w_e:g} > 0 needs a forward model that predicts power "
+                f"(mean_power_w); {type(forward_model).__name__} does not. Use w_e = 0."
+            )
+        self.flow_speed_m_s = float(flow_speed_m_s)
+        self.power_scale_w = float(power_scale_w)
+        self.max_evals = int(max_evals)
+        cur_sign = float(gait_mod.thrust_sign(self.current[None])[0])
+        if self.target_n > 0.0:
+            self.sign = 1.0
+        elif self.target_n < 0.0:
+            self.sign = -1.0
+        else:
+            self.sign = cur_sign
+        # Working frame: positive half, target >= 0.
+        self.target_w = self.sign * self.target_n
+        cur_w = self.current if self.sign > 0 else gait_mod.mirror(self.current)[0]
+        self.z_current = gait_mod.to_normalised(cur_w)[0]  # (4,) actual, may be outside
+        self.z_start = project_z(self.z_current)[0]  # (4,) in the domain
+        self._cache: dict[tuple, tuple[float, float]] = {}  # key -> (thrust_n, power_w)
+        self.n_evals = 0
+        self.n_calls = 0
+
+    @property
+    def exhausted(self) -> bool:
+        """True once the evaluation budget ``max_evals`` is used up."""
+        return self.n_evals >= self.max_evals
+
+    @staticmethod
+    def key(z_row) -> tuple:
+        return tuple(np.round(np.asarray(z_row, dtype=float), _KEY_DECIMALS) + 0.0)
+
+    def _fill(self, z: np.ndarray) -> None:
+        new_keys, new_rows = [], []
+        seen = set()
+        for row in z:
+            k = self.key(row)
+            if k not in self._cache and k not in seen:
+                seen.add(k)
+                new_keys.append(k)
+                new_rows.append(row)
+        if not new_rows:
+            return
+        gaits = gait_mod.from_normalised(np.asarray(new_rows))  # (m, 4) positive half
+        thrust = np.asarray(self.model.mean_thrust_n(gaits), dtype=float).reshape(-1)
+        self.n_calls += 1
+        if self.w_e > 0.0:
+            power = np.asarray(self.model.mean_power_w(gaits), dtype=float).reshape(-1)
+            self.n_calls += 1
+        else:
+            power = np.full(len(new_rows), np.nan)
+        if thrust.shape[0] != len(new_rows):
+            raise ValueError(
+                f"forward_model.mean_thrust_n returned {thrust.shape[0]} values for "
+                f"{len(new_rows)} gaits"
+            )
+        self.n_evals += len(new_rows)
+        for k, t, p in zip(new_keys, thrust, power):
+            self._cache[k] = (float(t), float(p))
+
+    def terms(self, z) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(loss, thrust_n, thrust_loss_n, kinematic_loss, efficiency_loss), each ``(k,)``.
+
+        ``z``: normalised positive-half points ``(k, 4)`` inside the domain; thrust is
+        that of the positive-half gait (working frame).
+        """
+        z = np.atleast_2d(np.asarray(z, dtype=float))
+        self._fill(z)
+        vals = np.array([self._cache[self.key(r)] for r in z]).reshape(-1, 2)
+        thrust, power = vals[:, 0], vals[:, 1]
+        lt = np.abs(self.target_w - thrust)
+        lk = np.sqrt(np.sum((z - self.z_current) ** 2, axis=1))
+        le = self.efficiency_loss(thrust, power) if self.w_e > 0 else np.zeros(len(z))
+        loss = self.w_t * lt + self.w_k * lk + self.w_e * le
+        return loss, thrust, lt, lk, le
+
+    def efficiency_loss(self, thrust_n, power_w) -> np.ndarray:
+        """``L_e`` from thrust (N) and power (W), see the module docstring."""
+        thrust_n = np.asarray(thrust_n, dtype=float)
+        power_w = np.maximum(np.asarray(power_w, dtype=float), 0.0)
+        if self.flow_speed_m_s > 0.0:
+            eta = np.where(power_w > 0, thrust_n * self.flow_speed_m_s / np.maximum(power_w, 1e-12), 0.0)
+            return 1.0 - np.clip(eta, 0.0, 1.0)
+        return power_w / self.power_scale_w
+
+    def evaluate(self, z) -> np.ndarray:
+        """Overall losses ``(k,)`` of normalised positive-half points ``(k, 4)``."""
+        return self.terms(z)[0]
+
+    def result(self, z_best, searcher: str, n_iterations: int = 0) -> SearchResult:
+        """Build the :class:`SearchResult` of ``z_best`` (normalised, positive half)."""
+        z_best = np.asarray(z_best, dtype=float).reshape(1, 4)
+        loss, thrust, lt, lk, le = self.terms(z_best)
+        start_loss = float(self.evaluate(self.z_start[None])[0])
+        gait = gait_mod.from_normalised(z_best)
+        if self.sign < 0:
+            gait = gait_mod.mirror(gait)
+        return SearchResult(
+            gait=gait[0] + 0.0, thrust_n=float(self.sign * thrust[0]), loss=float(loss[0]),
+            thrust_loss_n=float(lt[0]), kinematic_loss=float(lk[0]),
+            efficiency_loss=float(le[0]), n_evals=self.n_evals, n_calls=self.n_calls,
+            start_loss=start_loss, searcher=searcher, n_iterations=int(n_iterations),
+        )

@@ -1,0 +1,154 @@
+"""Pattern searches: Hooke-Jeeves (HJPS) and the paper's generalized pattern search (GPS).
+
+Step of the data flow: thrust request -> **inverse model** -> next gait.
+
+Both work in the normalised positive half (``finsim.gait.to_normalised``: one unit =
+one equivalent step size, so the mesh is in step sizes), start from the projected
+current gait, and follow the paper's outline (Algorithm 1; Hooke and Jeeves 1961):
+
+* **poll**: the ``2 * 4`` mesh neighbours ``x +- m e_i`` are evaluated in ONE batched
+  call (a *complete* poll: the best neighbour is taken, so the result does not depend
+  on the order of the axes);
+* **pattern move** (HJPS's search step): after a successful poll from ``x_prev`` to
+  ``x_new``, the point keeps moving by ``d = x_new - x_prev`` while the loss improves.
+  The line ``x + d, x + 2d, ...`` is evaluated ``line_batch`` points per call (default
+  4) and the walk stops at the first point that does not improve, which gives the same
+  answer as one-at-a-time evaluation;
+* **mesh refinement**: when poll (and, for GPS, search upon failure) fails, ``m /= d_m``
+  until ``m < p``; defaults ``m = 3``, ``p = 0.375``, ``d_m = 2`` (3, 1.5, 0.75, 0.375).
+
+GPS adds the paper's Algorithm 2, **search upon failure**: after a failed poll, for each
+axis ``k`` the neighbour with the smaller loss gives the direction ``u_k`` (a mesh step)
+and the increase ``i_k >= 0``. The axes are sorted by ``i_k``; ``v`` starts as the sum
+of all ``u_k`` and the search moves along ``v`` while the loss improves; on failure the
+component with the highest ``i_k`` is dropped, until a move succeeds or ``v`` spans one
+axis (which the poll has tried). The three candidate first steps (4, 3 and 2 axes) are
+evaluated in one batched call; the first one that improves, in the paper's order, is
+taken and walked like a pattern move.
+
+Domain: every point is projected (``finsim.gait.project_to_domain``), so a mesh step
+across a bound or an attainability line lands on it; the walks use iterated projection
+``y_{k+1} = P(y_k + d)``, exactly what a sequential walk would evaluate. Evaluated
+points are cached within one search (keyed by rounded normalised coordinates), so a
+point is never evaluated twice.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from controllers.inverse.base import Searcher, check_positive
+from controllers.inverse.loss import Objective, project_z
+
+_IMPROVE = 1e-12  # a move must lower the loss by more than this
+
+# Poll directions, (8, 4): +e0, -e0, +e1, -e1, ...
+POLL_DIRECTIONS = np.repeat(np.eye(4), 2, axis=0) * np.tile([1.0, -1.0], 4)[:, None]
+
+
+def walk(obj: Objective, x: np.ndarray, fx: float, d: np.ndarray, line_batch: int):
+    """Move from ``x`` by ``d`` (iterated projection) while the loss improves.
+
+    Evaluates up to ``line_batch`` points per call. Returns ``(x, fx, n_steps)``.
+    """
+    n_steps = 0
+    while not obj.exhausted:
+        pts = []
+        y = x
+        for _ in range(line_batch):
+            y = project_z(y + d)[0]
+            if pts and np.allclose(y, pts[-1], atol=1e-12, rtol=0):
+                break
+            if not pts and np.allclose(y, x, atol=1e-12, rtol=0):
+                break
+            pts.append(y)
+        if not pts:
+            break
+        f = obj.evaluate(np.asarray(pts))
+        advanced = 0
+        for yi, fi in zip(pts, f):
+            if fi < fx - _IMPROVE:
+                x, fx = yi, fi
+                advanced += 1
+            else:
+                break
+        n_steps += advanced
+        if advanced < len(pts) or len(pts) < line_batch:
+            break
+    return x, fx, n_steps
+
+
+class PatternSearcher(Searcher):
+    """Hooke-Jeeves pattern search ("hjps"); with ``search_upon_failure`` the paper's GPS.
+
+    Options: ``mesh`` (3 steps), ``precision`` (0.375 steps), ``mesh_divider`` (2),
+    ``line_batch`` (4 points per pattern-move call), plus the common options
+    (``max_evals`` default 400).
+    """
+
+    name = "hjps"
+    search_upon_failure = False
+
+    def __init__(self, forward_model, mesh: float = 3.0, precision: float = 0.375,
+                 mesh_divider: float = 2.0, line_batch: int = 4, **common):
+        super().__init__(forward_model, **common)
+        self.mesh = check_positive("mesh", mesh)
+        self.precision = check_positive("precision", precision)
+        self.mesh_divider = check_positive("mesh_divider", mesh_divider)
+        if self.mesh_divider <= 1.0:
+            raise ValueError(f"mesh_divider = {mesh_divider!r} is not allowed; expected > 1")
+        if self.precision > self.mesh:
+            raise ValueError(
+                f"precision = {precision!r} is larger than mesh = {mesh!r}; expected precision <= mesh"
+            )
+        self.line_batch = check_positive("line_batch", line_batch, integer=True)
+
+    def _run(self, obj: Objective, rng: np.random.Generator):
+        x = obj.z_start.copy()
+        fx = float(obj.evaluate(x[None])[0])
+        m = self.mesh
+        n_iter = 0
+        while m >= self.precision * (1.0 - 1e-9) and not obj.exhausted:
+            n_iter += 1
+            poll = project_z(x + m * POLL_DIRECTIONS)  # (8, 4)
+            fp = obj.evaluate(poll)
+            j = int(np.argmin(fp))
+            if fp[j] < fx - _IMPROVE:
+                x_prev = x
+                x, fx = poll[j], float(fp[j])
+                x, fx, _ = walk(obj, x, fx, x - x_prev, self.line_batch)
+                continue
+            if self.search_upon_failure and not obj.exhausted:
+                moved, x, fx = self._search_upon_failure(obj, x, fx, poll, fp)
+                if moved:
+                    continue
+            m /= self.mesh_divider
+        return x, n_iter
+
+    def _search_upon_failure(self, obj: Objective, x, fx, poll, fp):
+        """The paper's Algorithm 2 after a failed poll; returns ``(moved, x, fx)``."""
+        n_k = 4
+        u = np.zeros((n_k, 4))
+        inc = np.zeros(n_k)
+        for k in range(n_k):
+            a, b = 2 * k, 2 * k + 1
+            best = a if fp[a] <= fp[b] else b
+            u[k] = poll[best] - x  # projected mesh step along axis k
+            inc[k] = fp[best] - fx
+        order = np.argsort(inc, kind="stable")  # ascending increase
+        # v_j = sum of the j + 1 smallest-increase directions, j = n_k - 1 .. 1
+        vs = [u[order[: j + 1]].sum(axis=0) for j in range(n_k - 1, 0, -1)]
+        first = project_z(x[None] + np.asarray(vs))  # (3, 4)
+        f_first = obj.evaluate(first)
+        for v, y, fy in zip(vs, first, f_first):
+            if fy < fx - _IMPROVE:
+                y, fy, _ = walk(obj, y, float(fy), v, self.line_batch)
+                return True, y, fy
+        return False, x, fx
+
+
+class GeneralizedPatternSearcher(PatternSearcher):
+    """The paper's GPS ("gps"): HJPS plus search upon poll failure (Algorithm 2)."""
+
+    name = "gps"
+    search_upon_failure = True
