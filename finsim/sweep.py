@@ -276,13 +276,63 @@ def closed_loop_point(point: dict[str, Any]) -> dict[str, Any]:
     """The default run function: one closed-loop run of :mod:`finsim.closed_loop`.
 
     ``point`` holds ``kp`` (N/m), ``ki`` (N/(m s)), ``kd`` (N s/m), ``searcher``,
-    ``w_t``, ``seed`` and the ``[run]`` options (``n_targets``, ``cycles_per_target``,
-    ``plant``, ...), which go to the closed-loop config unchanged. Returns the run's
-    summary (thrust loss, kinematic loss, overall loss, ...) as numbers.
+    ``w_t``, ``seed`` and the ``[run]`` options, which are keys of the closed-loop
+    config (``n_targets``, ``cycles_per_target``, ``plant``, ``position_noise_m``,
+    tables ``pid``/``kalman``/``vehicle``; see :func:`finsim.closed_loop.config_from_dict`),
+    plus ``forward_model``: ``"default"`` (the shipped LSTM, ``finsim.surrogate``),
+    ``"analytic"`` (the toy surface of ``controllers.inverse.analytic``, for quick
+    screening and tests) or ``"module:factory"`` (a callable returning a forward model).
+    The gains become ``pid.kp_n_per_m``, ``pid.ki_n_per_m_s`` and ``pid.kd_n_s_per_m``.
+
+    Returns the run's summary as numbers: ``overall_loss``, ``thrust_loss_n``,
+    ``kinematic_loss``, ``hold_error_m`` (m), ``max_search_s`` and ``median_search_s``
+    (s), ``sim_time_s`` (s), ``physics_steps``, ``wall_time_s`` (s).
     """
     from finsim import closed_loop
 
-    return closed_loop.sweep_point(dict(point))
+    options = {k: v for k, v in point.items() if k not in AXES}
+    model_name = options.pop("forward_model", "default")
+    pid = dict(options.pop("pid", {}))
+    pid.update(kp_n_per_m=float(point["kp"]), ki_n_per_m_s=float(point["ki"]),
+               kd_n_s_per_m=float(point["kd"]))
+    config = closed_loop.config_from_dict(
+        {**options, "pid": pid, "seed": int(point["seed"]),
+         "searchers": (point["searcher"],), "weights": (float(point["w_t"]),)},
+        source="sweep point")
+    try:  # one torch thread per run: the sweep's parallelism is across runs
+        import torch
+
+        torch.set_num_threads(1)
+    except ImportError:
+        pass
+    s = closed_loop.run_closed_loop(config, point["searcher"], float(point["w_t"]),
+                                    forward_model=make_forward_model(model_name))
+    keys = ("overall_loss", "thrust_loss_n", "kinematic_loss", "hold_error_m", "max_search_s",
+            "median_search_s", "sim_time_s", "physics_steps", "wall_time_s")
+    return {k: getattr(s, k) for k in keys}
+
+
+def make_forward_model(name: str):
+    """The forward model ``name`` names: ``"default"``, ``"analytic"`` or ``"module:factory"``.
+
+    ``"default"`` returns None, which :func:`finsim.closed_loop.run_closed_loop` takes as
+    the shipped LSTM.
+
+    Raises:
+      ValueError: ``name`` is none of these (names the key and what is allowed).
+    """
+    if not isinstance(name, str):
+        raise ValueError(f"[run] forward_model = {name!r}: must be a string")
+    if name == "default":
+        return None
+    if name == "analytic":
+        from controllers.inverse.analytic import AnalyticThrustModel
+
+        return AnalyticThrustModel()
+    if name.count(":") == 1:
+        return resolve_function(name)()
+    raise ValueError(f"[run] forward_model = {name!r}: must be 'default', 'analytic' or "
+                     "'module:factory'")
 
 
 # ---------------------------------------------------------------- results file

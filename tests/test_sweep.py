@@ -333,3 +333,28 @@ def test_missing_ray_gives_a_clear_message(tmp_path, monkeypatch, fake_module, c
                      "--ray-address", "auto"])
     assert code == 3
     assert "pip install 'finsim[ray]'" in capsys.readouterr().err
+
+
+# ------------------------------------------------------- one real closed-loop point
+def test_real_tiny_closed_loop_point(tmp_path):
+    """The default run function on a tiny point-mass run with the analytic forward model."""
+    cfg = sweep.parse_config({
+        "run": {"n_targets": 1, "cycles_per_target": 3, "plant": "point-mass",
+                "forward_model": "analytic"},
+        "grid": {"kp": [2.0], "kd": [4.0], "searcher": ["gps"], "w_t": [0.9], "seed": [3]},
+    })
+    rows = sweep.run_sweep(cfg, tmp_path / "a", workers=1, show_progress=False)
+    assert len(rows) == 1 and rows[0]["status"] == "ok", rows[0].get("error")
+    r = rows[0]
+    # overall loss is the mean of w_t L_t + w_k L_k, so the mean losses combine linearly
+    assert r["overall_loss"] == pytest.approx(0.9 * r["thrust_loss_n"] + 0.1 * r["kinematic_loss"])
+    assert r["physics_steps"] > 0 and r["sim_time_s"] > 0
+    # same point, same seed: the same losses (timings aside)
+    again = sweep.run_sweep(cfg, tmp_path / "b", workers=1, show_progress=False)[0]
+    for k in ("overall_loss", "thrust_loss_n", "kinematic_loss", "hold_error_m", "physics_steps"):
+        assert again[k] == r[k]
+
+
+def test_bad_forward_model_name():
+    with pytest.raises(ValueError, match="forward_model = 'lstmm'"):
+        sweep.make_forward_model("lstmm")
