@@ -159,23 +159,25 @@ class ThrustMapSearcher(Searcher):
         first = np.unique(np.round(starts, 9), axis=0, return_index=True)[1]
         return starts[np.sort(first)]
 
-    def _stencil(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Points ``(5, 4)``: ``z`` and its difference neighbours; signed steps ``(4,)``."""
+    def stencils(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Difference stencils of points ``z`` ``(s, 4)``.
+
+        Returns ``points (s, 5, 4)`` (the point, then one neighbour per axis) and the
+        signed steps ``(s, 4)``: ``+h`` where the forward neighbour is in the domain,
+        else ``-h`` where the backward one is, else 0 (no gradient along that axis).
+        """
         h = self.fd_step_steps
-        pts = [z]
-        steps = np.zeros(4)
-        for i in range(4):
-            for sgn in (1.0, -1.0):
-                y = z.copy()
-                y[i] += sgn * h
-                py = project_z(y)[0]
-                if np.allclose(py, y, atol=1e-12, rtol=0):
-                    steps[i] = sgn * h
-                    pts.append(py)
-                    break
-            else:  # both directions leave the domain: no gradient along i
-                pts.append(z.copy())
-        return np.asarray(pts), steps
+        s = len(z)
+        eye = np.eye(4) * h
+        fwd = z[:, None, :] + eye[None]  # (s, 4, 4)
+        bwd = z[:, None, :] - eye[None]
+        pf = project_z(fwd.reshape(-1, 4)).reshape(s, 4, 4)
+        pb = project_z(bwd.reshape(-1, 4)).reshape(s, 4, 4)
+        ok_f = np.all(np.abs(pf - fwd) < 1e-12, axis=2)  # (s, 4)
+        ok_b = np.all(np.abs(pb - bwd) < 1e-12, axis=2)
+        steps = np.where(ok_f, h, np.where(ok_b, -h, 0.0))
+        nb = np.where(ok_f[..., None], pf, np.where(ok_b[..., None], pb, z[:, None, :]))
+        return np.concatenate([z[:, None, :], nb], axis=1), steps
 
     def newton_step(self, obj: Objective, z, thrust_n, grad) -> np.ndarray:
         """Point of the linearised level set nearest the current gait, projected, ``(4,)``."""
@@ -201,27 +203,26 @@ class ThrustMapSearcher(Searcher):
         best_z, best_f = obj.z_start.copy(), float("inf")
         n_iter = 0
         while len(pts) and not obj.exhausted:
-            stencils = [self._stencil(z) for z in pts]
-            batch = np.vstack([s for s, _ in stencils])
-            loss, thrust, _, _, _ = obj.terms(batch)  # ONE call for every live start
+            stencil, steps = self.stencils(pts)  # (s, 5, 4), (s, 4)
+            loss, thrust, _, _, _ = obj.terms(stencil.reshape(-1, 4))  # ONE call, all starts
             loss = loss.reshape(len(pts), 5)
             thrust = thrust.reshape(len(pts), 5)
             j = np.unravel_index(int(np.argmin(loss)), loss.shape)
             if loss[j] < best_f:
-                best_f, best_z = float(loss[j]), stencils[j[0]][0][j[1]].copy()
+                best_f, best_z = float(loss[j]), stencil[j].copy()
             if n_iter >= self.max_iterations:
                 break
             n_iter += 1
             order = np.argsort(loss[:, 0], kind="stable")
             if n_iter == 1:
                 order = order[: self.keep]
+            safe = np.where(steps != 0, steps, 1.0)
+            grads = np.where(steps != 0, (thrust[:, 1:] - thrust[:, :1]) / safe, 0.0)
             nxt = []
             for i in order:
                 if abs(obj.target_w - thrust[i, 0]) <= self.tol_n:
                     continue
-                steps = stencils[i][1]
-                grad = np.where(steps != 0, (thrust[i, 1:] - thrust[i, 0]) / np.where(steps != 0, steps, 1.0), 0.0)
-                y = self.newton_step(obj, pts[i], thrust[i, 0], grad)
+                y = self.newton_step(obj, pts[i], thrust[i, 0], grads[i])
                 if not np.allclose(y, pts[i], atol=1e-9, rtol=0):
                     nxt.append(y)
             pts = np.asarray(nxt).reshape(-1, 4)
