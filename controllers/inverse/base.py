@@ -90,9 +90,9 @@ class Searcher:
             rng = np.random.default_rng(self.seed)
         elif not isinstance(rng, np.random.Generator):
             raise ValueError(f"rng = {rng!r} must be a numpy.random.Generator or None")
-        f_start = obj.evaluate(obj.z_start[None])[0]
         z_best, n_iter = self._run(obj, rng)
         z_best = np.asarray(z_best, dtype=float).reshape(4)
+        f_start = obj.evaluate(obj.z_start[None])[0]  # every searcher has evaluated it
         if obj.evaluate(z_best[None])[0] > f_start:
             z_best = obj.z_start
         return obj.result(z_best, self.name, n_iter)

@@ -262,10 +262,26 @@ class Objective:
         loss, thrust, lt, lk, le = self.terms(z_best)
         start_loss = float(self.evaluate(self.z_start[None])[0])
         gait = gait_mod.from_normalised(z_best)
+        thrust_n = float(self.sign * thrust[0])
         if self.sign < 0:
-            gait = gait_mod.mirror(gait)
+            gait = gait_mod.mirror(gait) + 0.0
+            if gait[0, 0] == 0.0 and gait[0, 1] == 0.0 and not gait_mod.in_domain(gait)[0]:
+                # Edge of the convention: a gait with both amplitudes 0 belongs to the
+                # positive half (finsim.gait.thrust_sign), so its mirrored offset must
+                # lie in the positive bounds. Use the in-domain gait and re-evaluate it.
+                gait = gait_mod.project_to_domain(gait)
+                thrust_n = float(np.asarray(self.model.mean_thrust_n(gait), dtype=float)[0])
+                self.n_calls += 1
+                self.n_evals += 1
+                lt = np.array([abs(self.target_n - thrust_n)])
+                lk = gait_mod.kinematic_loss(self.current, gait)
+                if self.w_e > 0:
+                    p = np.asarray(self.model.mean_power_w(gait), dtype=float)
+                    self.n_calls += 1
+                    le = self.efficiency_loss([thrust_n * self.sign], p)
+                loss = self.w_t * lt + self.w_k * lk + self.w_e * le
         return SearchResult(
-            gait=gait[0] + 0.0, thrust_n=float(self.sign * thrust[0]), loss=float(loss[0]),
+            gait=gait[0] + 0.0, thrust_n=thrust_n, loss=float(loss[0]),
             thrust_loss_n=float(lt[0]), kinematic_loss=float(lk[0]),
             efficiency_loss=float(le[0]), n_evals=self.n_evals, n_calls=self.n_calls,
             start_loss=start_loss, searcher=searcher, n_iterations=int(n_iterations),

@@ -105,13 +105,17 @@ class PatternSearcher(Searcher):
 
     def _run(self, obj: Objective, rng: np.random.Generator):
         x = obj.z_start.copy()
-        fx = float(obj.evaluate(x[None])[0])
+        fx = None  # the start is evaluated in the same call as the first poll
         m = self.mesh
         n_iter = 0
         while m >= self.precision * (1.0 - 1e-9) and not obj.exhausted:
             n_iter += 1
             poll = project_z(x + m * POLL_DIRECTIONS)  # (8, 4)
-            fp = obj.evaluate(poll)
+            if fx is None:
+                f = obj.evaluate(np.vstack([x[None], poll]))
+                fx, fp = float(f[0]), f[1:]
+            else:
+                fp = obj.evaluate(poll)
             j = int(np.argmin(fp))
             if fp[j] < fx - _IMPROVE:
                 x_prev = x

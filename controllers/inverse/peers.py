@@ -88,6 +88,39 @@ class ScipySearcher(Searcher):
         return fun.best_z, n_iter
 
 
+def _seeded_pattern_search_class():
+    """pymoo's PatternSearch whose exploration uses the algorithm's seeded generator.
+
+    pymoo 0.6.2 calls ``exploration_move`` without ``random_state``, so the axis order is
+    drawn from an unseeded generator and the same seed gives different answers. This
+    subclass repeats ``PatternSearch._next`` (adapted from pymoo 0.6.2), only
+    passing ``random_state=self.random_state``.
+    """
+    from pymoo.algorithms.soo.nonconvex import pattern as pm
+
+    class SeededPatternSearch(pm.PatternSearch):
+        def _next(self):
+            has_improved = pm.is_better(self._explr, self._center)
+            if not has_improved:
+                self.n_not_improved += 1
+                self._rho = self.init_rho**self.n_not_improved
+                self._explr = yield from pm.exploration_move(
+                    self.problem, self._center, self._sign, self._delta, self._rho,
+                    random_state=self.random_state)
+            else:
+                self._direction = self._explr.X - self._center.X
+                self._center = self._explr
+                self._trial = yield pm.pattern_move(self.problem, self._center,
+                                                    self._direction, self.step_size)
+                self._sign = pm.calc_sign(self._direction)
+                self._explr = yield from pm.exploration_move(
+                    self.problem, self._trial, self._sign, self._delta, self._rho,
+                    random_state=self.random_state)
+            self.pop = pm.Population.create(self._center, self._explr)
+
+    return SeededPatternSearch
+
+
 class PymooPatternSearcher(Searcher):
     """pymoo's ``PatternSearch`` (Hooke-Jeeves) on the box of the normalised half.
 
@@ -105,10 +138,10 @@ class PymooPatternSearcher(Searcher):
         import pymoo  # noqa: F401  (fail at construction, not in the first search)
 
     def _run(self, obj: Objective, rng: np.random.Generator):
-        from pymoo.algorithms.soo.nonconvex.pattern import PatternSearch
         from pymoo.core.problem import Problem
         from pymoo.optimize import minimize
 
+        _SeededPatternSearch = _seeded_pattern_search_class()
         fun = _PenalisedLoss(obj, self.penalty)
         lo = gait_mod.to_normalised(gait_mod.LOWER)[0]
         hi = gait_mod.to_normalised(gait_mod.UPPER)[0]
@@ -123,7 +156,7 @@ class PymooPatternSearcher(Searcher):
                 except _Budget:
                     out["F"] = np.full((len(np.atleast_2d(x)), 1), np.inf)
 
-        algo = PatternSearch(x0=obj.z_start.copy(),
+        algo = _SeededPatternSearch(x0=obj.z_start.copy(),
                              init_delta=float(self.initial_step / np.max(hi - lo)))
         seed = int(rng.integers(0, 2**31 - 1))
         res = minimize(_P(), algo, termination=("n_evals", self.max_evals), seed=seed,
