@@ -1,0 +1,574 @@
+"""Headless video of a closed-loop run: ``finsim render --out run.mp4``.
+
+Step of the data flow: after the loop; it watches the vehicle (hull position from the
+plant, fin angles from the motor model) and draws it with MuJoCo's offscreen renderer.
+
+How a clip is made:
+
+1. **Run**: a short closed loop (:func:`finsim.closed_loop.iter_closed_loop`, a few
+   targets, ``--seed``) on the chosen plant, stopped once ``--seconds`` of simulated
+   time are covered. A thin wrapper around the plant records, per flapping cycle, the
+   gait and the hull's position and velocity at both ends of the cycle, and the
+   target, thrust request and applied thrust.
+2. **Replay**: each frame at time ``t`` sets the scene's ``qpos``: the hull's surge
+   position by cubic Hermite interpolation between the recorded cycle ends (position
+   and velocity at both ends, so it is exact for constant acceleration and within a
+   millimetre for the hull's smooth motion), and the four fin joints to the motor
+   model's steady-state histories of that cycle's gait at the cycle's phase
+   (:meth:`finsim.motor.MotorModel.histories`: the histories the fin actuators
+   follow). Replaying rather than rendering inside the physics loop keeps the video
+   independent of the plant (the point-mass plant has no MuJoCo model at all) and
+   lets the frame rate differ from the control and physics rates.
+3. **Draw**: ``mujoco.Renderer`` on ``models/mjcf/scene.xml`` (shadow map lowered to
+   ``--shadow-size``, default 1024 px, for speed; the scene's fog on; geoms drawn in
+   their material's colour); the target marker (a mocap body)
+   is placed at the target, 0.35 m to starboard of the hull's track so that it does
+   not vanish inside the hull once reached; an overlay (Pillow) writes time, target,
+   position, thrust request and applied thrust, the gait, and a track bar with the
+   hull and the target, so the target stays marked when it is out of the camera's view.
+4. **Encode**: H.264 MP4 (yuv420p) through imageio-ffmpeg's bundled ffmpeg; width
+   and height must be even.
+
+GL backend (``--gl``): MuJoCo picks its OpenGL platform when ``mujoco`` is first
+imported, from ``MUJOCO_GL`` (PyOpenGL from ``PYOPENGL_PLATFORM``). This module
+imports nothing MuJoCo-related at import time; :func:`select_backend` checks the
+library and sets both variables before the first import (and refuses if MuJoCo is
+already loaded with another backend). Default: ``MUJOCO_GL`` if set, else ``glfw``
+when a display is present, else ``osmesa`` (Debian's ``libosmesa6``; software, works
+everywhere). ``egl`` is faster where an EGL driver works (Mesa's works here too).
+"""
+
+from __future__ import annotations
+
+import argparse
+import ctypes.util
+import dataclasses
+import math
+import os
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from finsim import cliutil
+
+GL_BACKENDS = ("osmesa", "egl", "glfw")
+OSMESA_HINT = "install Debian's libosmesa6: apt-get install -y libosmesa6 (or use --gl egl)"
+EGL_HINT = "install an EGL driver (Debian: apt-get install -y libegl1 libegl-mesa0) or use --gl osmesa"
+GLFW_HINT = "--gl glfw needs a display (DISPLAY or WAYLAND_DISPLAY); use --gl osmesa or egl headless"
+CAMERAS = ("side", "top", "chase")
+TARGET_OFFSET_Y_M = -0.35  # the marker sits this far to starboard of the hull's track, m
+HULL_JOINT = "hull_surge"
+FIN_JOINTS = ("stroke_left", "pitch_left", "stroke_right", "pitch_right")
+MARKER_RGB = (230, 26, 26)  # the target's colour in the overlay (the scene's "marker")
+HULL_RGB = (242, 191, 26)  # the hull's colour in the overlay (the scene's "hull")
+
+
+class RenderBackendError(RuntimeError):
+    """No usable OpenGL backend; the message says what to install or choose."""
+
+
+# ------------------------------------------------------------------- GL backend
+def default_backend() -> str:
+    """``MUJOCO_GL`` if set, else ``glfw`` with a display, else ``osmesa``."""
+    env = os.environ.get("MUJOCO_GL", "").strip().lower()
+    if env in GL_BACKENDS:
+        return env
+    if os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"):
+        return "glfw"
+    return "osmesa"
+
+
+def select_backend(name: str | None = None) -> str:
+    """Check that backend ``name`` can work and set ``MUJOCO_GL``/``PYOPENGL_PLATFORM``.
+
+    Must run before ``mujoco`` is imported in this process (dm_control and
+    ``mujoco.Renderer`` fix the platform at import).
+
+    Raises:
+      ValueError: ``name`` is not one of :data:`GL_BACKENDS`.
+      RenderBackendError: its library is missing (the message says what to install),
+        or MuJoCo was already imported with another backend.
+    """
+    name = default_backend() if name is None else name
+    if name not in GL_BACKENDS:
+        raise ValueError(f"--gl = {name!r}: must be one of {list(GL_BACKENDS)}")
+    if name == "osmesa" and ctypes.util.find_library("OSMesa") is None:
+        raise RenderBackendError(f"libOSMesa not found: {OSMESA_HINT}")
+    if name == "egl" and ctypes.util.find_library("EGL") is None:
+        raise RenderBackendError(f"libEGL not found: {EGL_HINT}")
+    if name == "glfw" and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        raise RenderBackendError(GLFW_HINT)
+    loaded = [m for m in ("mujoco", "OpenGL", "dm_control") if m in sys.modules]
+    current = os.environ.get("MUJOCO_GL", "").strip().lower()
+    if loaded and current != name:
+        raise RenderBackendError(
+            f"{', '.join(loaded)} already imported with MUJOCO_GL={current or '(unset)'}; the "
+            f"GL backend {name!r} must be chosen before: set MUJOCO_GL={name} "
+            f"PYOPENGL_PLATFORM={name} in the environment")
+    os.environ["MUJOCO_GL"] = name
+    if name in ("osmesa", "egl"):
+        os.environ["PYOPENGL_PLATFORM"] = name
+    return name
+
+
+# ------------------------------------------------------------------- recording
+@dataclasses.dataclass(frozen=True)
+class Recording:
+    """A closed-loop run, per flapping cycle (``n`` cycles).
+
+    ``boundary_*`` arrays have ``n + 1`` entries (the start of each cycle, then the
+    end of the last one); the others have ``n``.
+    """
+
+    boundary_time_s: np.ndarray  # (n+1,) s
+    boundary_position_m: np.ndarray  # (n+1,) hull surge position, m
+    boundary_velocity_m_s: np.ndarray  # (n+1,) hull surge velocity, m/s
+    gaits: np.ndarray  # (n, 4) gait of each cycle, finsim.gait.COLUMNS
+    target_m: np.ndarray  # (n,) target position, m
+    thrust_request_n: np.ndarray  # (n,) PID request, N
+    thrust_applied_n: np.ndarray  # (n,) mean applied thrust over the cycle, N
+    target_range_m: tuple[float, float]  # (min, max) of the target draw, m
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.boundary_time_s[-1] - self.boundary_time_s[0])
+
+    def cycle_at(self, time_s: np.ndarray) -> np.ndarray:
+        """Index of the cycle holding each time, clipped to ``[0, n-1]``."""
+        k = np.searchsorted(self.boundary_time_s, time_s, side="right") - 1
+        return np.clip(k, 0, len(self.gaits) - 1)
+
+    def hull_position_m(self, time_s) -> np.ndarray:
+        """Hull position at ``time_s`` (any shape), m: cubic Hermite between cycle ends."""
+        t = np.asarray(time_s, dtype=float)
+        k = self.cycle_at(t)
+        t0, t1 = self.boundary_time_s[k], self.boundary_time_s[k + 1]
+        h = t1 - t0
+        s = np.clip((t - t0) / h, 0.0, 1.0)
+        x0, x1 = self.boundary_position_m[k], self.boundary_position_m[k + 1]
+        v0, v1 = self.boundary_velocity_m_s[k], self.boundary_velocity_m_s[k + 1]
+        h00 = 2 * s**3 - 3 * s**2 + 1
+        h10 = s**3 - 2 * s**2 + s
+        h01 = -2 * s**3 + 3 * s**2
+        h11 = s**3 - s**2
+        return h00 * x0 + h10 * h * v0 + h01 * x1 + h11 * h * v1
+
+    def cycle_phase(self, time_s) -> np.ndarray:
+        """Phase within the cycle at ``time_s``, cycles in ``[0, 1]``."""
+        t = np.asarray(time_s, dtype=float)
+        k = self.cycle_at(t)
+        t0, t1 = self.boundary_time_s[k], self.boundary_time_s[k + 1]
+        return np.clip((t - t0) / (t1 - t0), 0.0, 1.0)
+
+
+class _RecordingPlant:
+    """Wraps a closed-loop plant; records the state at every cycle boundary."""
+
+    def __init__(self, plant):
+        self._plant = plant
+        self.times = [float(plant.time_s)]
+        self.positions = [float(plant.position_m)]
+        self.velocities = [float(getattr(plant, "velocity_m_s", 0.0))]
+        self.gaits: list[np.ndarray] = []
+
+    def __getattr__(self, name):
+        return getattr(self._plant, name)
+
+    def step(self, gait):
+        out = self._plant.step(gait)
+        self.gaits.append(np.asarray(gait, dtype=float).reshape(4).copy())
+        self.times.append(float(out.time_s))
+        self.positions.append(float(out.position_m))
+        self.velocities.append(float(out.velocity_m_s))
+        return out
+
+
+def record_run(config, searcher: str, w_t: float, seconds: float, forward_model=None,
+               show_progress: bool = True) -> Recording:
+    """Run the closed loop of ``config`` until ``seconds`` of simulated time are covered.
+
+    Args:
+      config: a :class:`finsim.closed_loop.ClosedLoopConfig`.
+      searcher, w_t: the inverse searcher and thrust weight.
+      seconds: simulated time to cover, s (> 0); the run stops at the first cycle
+        boundary at or after it, or at the end of the config's targets.
+      forward_model: the searcher's forward model (None: the shipped LSTM).
+
+    The plant gets the same sensor stream as ``finsim closed-loop`` with this seed
+    (``SeedSequence(seed).spawn(3)[1]``), so the video shows the same run.
+    """
+    from finsim import closed_loop
+
+    if not (isinstance(seconds, (int, float)) and math.isfinite(seconds) and seconds > 0):
+        raise ValueError(f"--seconds = {seconds!r}: must be a finite number > 0 (s)")
+    if forward_model is None:
+        forward_model = closed_loop._default_forward_model()
+    sensor_rng = np.random.default_rng(np.random.SeedSequence(config.seed).spawn(3)[1])
+    plant = _RecordingPlant(closed_loop.make_plant(config, forward_model, sensor_rng))
+    rows = []
+    n_max = config.n_targets * config.cycles_per_target
+    bar = cliutil.progress(total=n_max, desc="closed loop", unit="cycle") \
+        if show_progress else None
+    for row in closed_loop.iter_closed_loop(config, searcher, w_t, forward_model=forward_model,
+                                            plant=plant):
+        rows.append(row)
+        if bar is not None:
+            bar.update(1)
+        if plant.times[-1] >= seconds:
+            break
+    if bar is not None:
+        bar.close()
+    return Recording(
+        boundary_time_s=np.array(plant.times),
+        boundary_position_m=np.array(plant.positions),
+        boundary_velocity_m_s=np.array(plant.velocities),
+        gaits=np.array(plant.gaits).reshape(-1, 4),
+        target_m=np.array([r["target_m"] for r in rows]),
+        thrust_request_n=np.array([r["thrust_request_n"] for r in rows]),
+        thrust_applied_n=np.array([r["thrust_applied_n"] for r in rows]),
+        target_range_m=(config.target_min_m, config.target_max_m),
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class FrameState:
+    """What one frame shows."""
+
+    time_s: float  # s
+    hull_position_m: float  # m
+    fin_angles_rad: tuple[float, float, float, float]  # FIN_JOINTS order, rad
+    target_m: float  # m
+    thrust_request_n: float  # N
+    thrust_applied_n: float  # N
+    gait: tuple[float, float, float, float]  # the cycle's gait
+
+
+def frame_states(rec: Recording, times_s: Sequence[float]) -> list[FrameState]:
+    """The scene state at each of ``times_s`` (s), see the module docstring (Replay)."""
+    from finsim.motor import MotorModel
+
+    motor = MotorModel()
+    t = np.asarray(times_s, dtype=float)
+    k = rec.cycle_at(t)
+    phase = rec.cycle_phase(t)
+    x = rec.hull_position_m(t)
+    states = []
+    for i in range(len(t)):
+        g = rec.gaits[k[i]]
+        h = motor.histories(g[None, :], samples_per_cycle=1, n_cycles=1,
+                            start_cycle=float(phase[i]))
+        stroke = math.radians(float(h.stroke_deg[0, 0]))
+        pitch = math.radians(float(h.pitch_deg[0, 0]))
+        states.append(FrameState(
+            time_s=float(t[i]), hull_position_m=float(x[i]),
+            fin_angles_rad=(stroke, pitch, stroke, pitch), target_m=float(rec.target_m[k[i]]),
+            thrust_request_n=float(rec.thrust_request_n[k[i]]),
+            thrust_applied_n=float(rec.thrust_applied_n[k[i]]),
+            gait=tuple(float(v) for v in g)))
+    return states
+
+
+# ---------------------------------------------------------------------- scene
+class SceneRenderer:
+    """Offscreen renderer of ``models/mjcf/scene.xml`` for :class:`FrameState` s.
+
+    Call :func:`select_backend` first. Use as a context manager (frees the GL context).
+
+    Args:
+      width, height: frame size, px (even, >= 16).
+      camera: one of :data:`CAMERAS`: ``side`` (the scene's camera tracking the hull
+        from starboard), ``top`` (fixed, over the course), ``chase`` (a
+        free camera 2 m behind, above and to starboard of the hull, looking at it
+        and ahead along the course).
+      shadow_size: shadow map size, px (the scene asks 2048; 1024 is half the cost).
+    """
+
+    def __init__(self, width: int = 640, height: int = 360, camera: str = "side",
+                 shadow_size: int = 1024, scene_path: str | os.PathLike | None = None):
+        check_size(width, height)
+        if camera not in CAMERAS:
+            raise ValueError(f"--camera = {camera!r}: must be one of {list(CAMERAS)}")
+        if isinstance(shadow_size, bool) or not isinstance(shadow_size, int) or shadow_size < 64:
+            raise ValueError(f"--shadow-size = {shadow_size!r}: must be an integer >= 64 (px)")
+        try:
+            import mujoco
+        except (ImportError, AttributeError, OSError) as exc:
+            raise RenderBackendError(f"cannot load MuJoCo's GL backend "
+                                     f"{os.environ.get('MUJOCO_GL')!r} ({exc}): {OSMESA_HINT}") \
+                from None
+        from finsim.paths import MJCF_DIR
+
+        self._mujoco = mujoco
+        path = Path(scene_path) if scene_path is not None else MJCF_DIR / "scene.xml"
+        self.model = mujoco.MjModel.from_xml_path(str(path))
+        self.model.vis.quality.shadowsize = shadow_size
+        self.model.vis.global_.offwidth = max(self.model.vis.global_.offwidth, width)
+        self.model.vis.global_.offheight = max(self.model.vis.global_.offheight, height)
+        # A geom's explicit rgba (here from the default class) overrides its material's
+        # colour in MuJoCo; the scene means the material colours, so use those.
+        has_mat = self.model.geom_matid >= 0
+        self.model.geom_rgba[has_mat] = self.model.mat_rgba[self.model.geom_matid[has_mat]]
+        self.data = mujoco.MjData(self.model)
+        self._hull_adr = int(self.model.joint(HULL_JOINT).qposadr[0])
+        self._fin_adr = [int(self.model.joint(j).qposadr[0]) for j in FIN_JOINTS]
+        self._target_mocap = int(self.model.body("target").mocapid[0])
+        self.camera_name = camera
+        if camera == "chase":
+            cam = mujoco.MjvCamera()
+            cam.type = mujoco.mjtCamera.mjCAMERA_TRACKING
+            cam.trackbodyid = self.model.body("hull").id
+            cam.distance, cam.azimuth, cam.elevation = 2.0, 25.0, -20.0
+            self._camera: Any = cam
+        else:
+            self._camera = camera
+        try:
+            self._renderer = mujoco.Renderer(self.model, height=height, width=width)
+        except (ImportError, AttributeError, OSError, RuntimeError) as exc:
+            hint = OSMESA_HINT if os.environ.get("MUJOCO_GL") == "osmesa" else EGL_HINT
+            raise RenderBackendError(f"cannot create an offscreen GL context with "
+                                     f"MUJOCO_GL={os.environ.get('MUJOCO_GL')} ({exc}): {hint}") \
+                from None
+        self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_FOG] = 1  # the scene's water fog
+        self.width, self.height = width, height
+
+    def render(self, state: FrameState) -> np.ndarray:
+        """The frame of ``state``: uint8 ``(height, width, 3)``, no overlay."""
+        mj = self._mujoco
+        self.data.qpos[:] = 0.0
+        self.data.qvel[:] = 0.0
+        self.data.qpos[self._hull_adr] = state.hull_position_m
+        for adr, angle in zip(self._fin_adr, state.fin_angles_rad):
+            self.data.qpos[adr] = angle
+        self.data.mocap_pos[self._target_mocap] = (state.target_m, TARGET_OFFSET_Y_M, 0.0)
+        self.data.time = state.time_s
+        mj.mj_forward(self.model, self.data)
+        self._renderer.update_scene(self.data, camera=self._camera)
+        return self._renderer.render().copy()
+
+    def close(self) -> None:
+        if getattr(self, "_renderer", None) is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def check_size(width, height) -> None:
+    """Raise ``ValueError`` unless width and height are even integers >= 16 (px)."""
+    for name, v in (("--width", width), ("--height", height)):
+        if isinstance(v, bool) or not isinstance(v, int) or v < 16 or v % 2:
+            raise ValueError(f"{name} = {v!r}: must be an even integer >= 16 (px; "
+                             "H.264 in yuv420p needs even sizes)")
+
+
+# --------------------------------------------------------------------- overlay
+def _font(size_px: int):
+    from PIL import ImageFont
+
+    try:
+        return ImageFont.load_default(size=size_px)
+    except TypeError:  # Pillow < 10.1: fixed-size bitmap font
+        return ImageFont.load_default()
+
+
+def draw_overlay(frame: np.ndarray, state: FrameState,
+                 target_range_m: tuple[float, float] = (0.0, 10.0)) -> np.ndarray:
+    """Frame with the text overlay and the track bar, uint8 ``(h, w, 3)`` (a new array).
+
+    Text (top left): time (s), target and position (m), thrust request and applied
+    thrust (N), and the gait. Track bar (bottom): ``target_range_m`` with the hull
+    (hull colour) and the target (marker colour).
+    """
+    from PIL import Image, ImageDraw
+
+    img = Image.fromarray(frame)
+    h, w = frame.shape[:2]
+    d = ImageDraw.Draw(img, "RGBA")
+    size = max(8, h // 24)
+    font = _font(size)
+    s, p, f, o = state.gait
+    lines = [f"t = {state.time_s:5.2f} s   target {state.target_m:5.2f} m   "
+             f"x {state.hull_position_m:5.2f} m",
+             f"thrust request {state.thrust_request_n:+.2f} N   applied "
+             f"{state.thrust_applied_n:+.2f} N",
+             f"gait {s:+.0f} deg  {p:+.0f} deg  {f:.2f} Hz  {o:+.3f} cyc"]
+    pad = max(2, size // 3)
+    line_h = size + pad
+    box_w = min(w - 2, int(max(d.textlength(t, font=font) for t in lines)) + 2 * pad)
+    d.rectangle([0, 0, box_w, len(lines) * line_h + pad], fill=(0, 0, 0, 140))
+    for i, text in enumerate(lines):
+        d.text((pad, pad + i * line_h), text, fill=(255, 255, 255), font=font)
+    # track bar
+    lo, hi = target_range_m
+    span = max(hi - lo, 1e-9)
+    y = h - max(6, h // 18)
+    x0, x1 = int(0.05 * w), int(0.95 * w)
+    d.line([x0, y, x1, y], fill=(255, 255, 255, 200), width=max(1, h // 180))
+    r = max(2, h // 60)
+
+    def px(v):
+        return int(round(x0 + (min(max(v, lo), hi) - lo) / span * (x1 - x0)))
+
+    xt = px(state.target_m)
+    d.polygon([(xt - r, y - 2 * r), (xt + r, y - 2 * r), (xt, y)], fill=MARKER_RGB)
+    xh = px(state.hull_position_m)
+    d.ellipse([xh - r, y - r, xh + r, y + r], fill=HULL_RGB)
+    d.text((x0, y - 2 * r - size - 1), f"{lo:g} m", fill=(255, 255, 255), font=font)
+    d.text((x1 - int(d.textlength(f"{hi:g} m", font=font)), y - 2 * r - size - 1), f"{hi:g} m",
+           fill=(255, 255, 255), font=font)
+    return np.asarray(img).copy()
+
+
+# ---------------------------------------------------------------------- encode
+def write_mp4(path: str | os.PathLike, frames, width: int, height: int, fps: float,
+              total: int | None = None, show_progress: bool = True) -> int:
+    """Encode ``frames`` (an iterable of uint8 ``(height, width, 3)``) as H.264 MP4.
+
+    Returns the number of frames written. Uses imageio-ffmpeg's bundled ffmpeg.
+    """
+    import imageio_ffmpeg
+
+    check_size(width, height)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    writer = imageio_ffmpeg.write_frames(str(path), (width, height), fps=fps, codec="libx264",
+                                         pix_fmt_in="rgb24", pix_fmt_out="yuv420p",
+                                         macro_block_size=1, quality=7,
+                                         ffmpeg_log_level="error")
+    writer.send(None)  # start ffmpeg
+    n = 0
+    bar = cliutil.progress(total=total, desc="render", unit="frame") if show_progress else None
+    try:
+        for frame in frames:
+            if frame.shape != (height, width, 3) or frame.dtype != np.uint8:
+                raise ValueError(f"frame {n}: shape {frame.shape} {frame.dtype}, expected "
+                                 f"({height}, {width}, 3) uint8")
+            writer.send(np.ascontiguousarray(frame))
+            n += 1
+            if bar is not None:
+                bar.update(1)
+    finally:
+        writer.close()
+        if bar is not None:
+            bar.close()
+    return n
+
+
+def read_mp4(path: str | os.PathLike) -> tuple[dict, list[np.ndarray]]:
+    """Decode an MP4 with imageio-ffmpeg: ``(meta, frames)``, frames uint8 ``(h, w, 3)``."""
+    import imageio_ffmpeg
+
+    gen = imageio_ffmpeg.read_frames(str(path))
+    meta = next(gen)
+    w, h = meta["size"]
+    frames = [np.frombuffer(b, dtype=np.uint8).reshape(h, w, 3) for b in gen]
+    return meta, frames
+
+
+# ------------------------------------------------------------------------- CLI
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    cliutil.add_out_argument(parser, default="results/run.mp4", what="MP4 file to write")
+    cliutil.add_seed_argument(parser, what="the targets, the sensor noise and the searcher")
+    cliutil.add_config_argument(parser, what="closed-loop settings (as for finsim closed-loop)")
+    parser.add_argument("--seconds", type=float, default=8.0,
+                        help="simulated time the clip covers, s")
+    parser.add_argument("--fps", type=float, default=25.0, help="frames per second of the video, 1/s")
+    parser.add_argument("--width", type=int, default=640, help="frame width, px (even)")
+    parser.add_argument("--height", type=int, default=360, help="frame height, px (even)")
+    parser.add_argument("--camera", choices=CAMERAS, default="side",
+                        help="side: tracks the hull from the side; top: fixed, over the "
+                             "course; chase: behind and above the hull")
+    parser.add_argument("--gl", choices=GL_BACKENDS, default=None,
+                        help="OpenGL backend (sets MUJOCO_GL); default: $MUJOCO_GL, else glfw "
+                             "with a display, else osmesa")
+    parser.add_argument("--shadow-size", type=int, default=1024,
+                        help="shadow map size, px (smaller is faster)")
+    parser.add_argument("--plant", default=None,
+                        help="closed-loop plant: surrogate, blade-element or point-mass "
+                             "(default: the closed-loop default)")
+    parser.add_argument("--forward-model", default="default",
+                        help="searcher's forward model: default (shipped LSTM), analytic "
+                             "(toy surface) or module:factory")
+    parser.add_argument("--searcher", default="gps", help="inverse searcher (mc, hjps, gps, ...)")
+    parser.add_argument("--w-t", type=float, default=0.95,
+                        help="thrust weight w_t of the inverse model's loss, in [0, 1] "
+                             "(w_k = 1 - w_t)")
+    parser.add_argument("--targets", type=int, default=3, help="number of random targets")
+    parser.add_argument("--cycles-per-target", type=int, default=6,
+                        help="flapping cycles spent on each target")
+    parser.add_argument("--no-overlay", action="store_true",
+                        help="leave out the text overlay and track bar")
+    parser.add_argument("--still", type=Path, default=None,
+                        help="also save one frame as PNG to this path")
+    parser.add_argument("--still-s", type=float, default=None,
+                        help="time of the --still frame, s (default: the middle of the clip)")
+
+
+def _closed_loop_config(args):
+    from finsim import closed_loop
+
+    base = closed_loop.ClosedLoopConfig() if args.config is None \
+        else closed_loop.load_config(args.config)
+    changes: dict[str, Any] = {"seed": cliutil.check_seed(args.seed),
+                               "n_targets": args.targets,
+                               "cycles_per_target": args.cycles_per_target,
+                               "searchers": (args.searcher,), "weights": (args.w_t,)}
+    if args.plant is not None:
+        changes["plant"] = args.plant
+    return dataclasses.replace(base, **changes)
+
+
+def run(args: argparse.Namespace) -> int:
+    # Validate everything cheap before the GL backend is chosen and anything runs.
+    check_size(args.width, args.height)
+    for name, v in (("--seconds", args.seconds), ("--fps", args.fps)):
+        if not (math.isfinite(v) and v > 0):
+            raise ValueError(f"{name} = {v!r}: must be a finite number > 0")
+    try:
+        backend = select_backend(args.gl)
+    except RenderBackendError as exc:
+        print(f"finsim render: {exc}", file=sys.stderr)
+        return 3
+    from finsim.sweep import make_forward_model
+
+    config = _closed_loop_config(args)
+    model = make_forward_model(args.forward_model)
+    rec = record_run(config, args.searcher, args.w_t, args.seconds, forward_model=model)
+    seconds = min(args.seconds, rec.duration_s)
+    n_frames = max(1, int(math.floor(seconds * args.fps + 1e-9)))
+    times = np.arange(n_frames) / args.fps
+    states = frame_states(rec, times)
+    still_i = None
+    if args.still is not None:
+        t_still = seconds / 2 if args.still_s is None else args.still_s
+        still_i = int(np.clip(round(t_still * args.fps), 0, n_frames - 1))
+    try:
+        renderer = SceneRenderer(args.width, args.height, args.camera, args.shadow_size)
+    except RenderBackendError as exc:
+        print(f"finsim render: {exc}", file=sys.stderr)
+        return 3
+    with renderer:
+        def frames():
+            for i, st in enumerate(states):
+                img = renderer.render(st)
+                if not args.no_overlay:
+                    img = draw_overlay(img, st, rec.target_range_m)
+                if i == still_i:
+                    from PIL import Image
+
+                    Path(args.still).parent.mkdir(parents=True, exist_ok=True)
+                    Image.fromarray(img).save(args.still)
+                yield img
+
+        n = write_mp4(args.out, frames(), args.width, args.height, args.fps, total=n_frames)
+    print(f"wrote {args.out}: {n} frames, {args.width}x{args.height} px, {args.fps:g} fps, "
+          f"{seconds:.2f} s of simulated time, {len(rec.gaits)} cycles, GL {backend}"
+          + (f"; still {args.still}" if args.still is not None else ""))
+    return 0
