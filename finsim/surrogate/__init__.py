@@ -1,0 +1,59 @@
+"""Gait-to-thrust forward models (the paper's LSTM and DNN), trained on tank data.
+
+Step of the data flow: gait -> motor histories -> **surrogate** -> thrust.
+
+* :func:`load_default` -> the shipped LSTM forward model
+  (``finsim/checkpoints/lstm_default.pt``); :func:`load_default_dnn` the DNN.
+* :func:`load` -> a forward model from any checkpoint file.
+* Training ``finsim train lstm|dnn`` (:mod:`.train`), evaluation ``finsim evaluate``
+  (:mod:`.evaluate`), ONNX export ``finsim export onnx`` (:mod:`.export`).
+
+The returned objects follow :mod:`finsim.forward`: ``mean_thrust_n(gaits) -> (n,)``
+and ``thrust_history_n(gaits) -> (n, 50)``, gaits ``(n, 4)`` in
+``finsim.gait.COLUMNS`` order, either half of gait space.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from finsim.paths import CHECKPOINT_DIR
+from finsim.surrogate.checkpoint import CheckpointError, DataMismatchWarning, check_data, read
+from finsim.surrogate.infer import DNNForwardModel, LSTMForwardModel, from_checkpoint
+
+DEFAULT_LSTM = CHECKPOINT_DIR / "lstm_default.pt"
+DEFAULT_DNN = CHECKPOINT_DIR / "dnn_default.pt"
+HOLDOUT_LSTM = CHECKPOINT_DIR / "lstm_holdout.pt"
+HOLDOUT_DNN = CHECKPOINT_DIR / "dnn_holdout.pt"
+
+__all__ = ["CheckpointError", "DataMismatchWarning", "DNNForwardModel", "LSTMForwardModel",
+           "load", "load_default", "load_default_dnn", "DEFAULT_LSTM", "DEFAULT_DNN", "HOLDOUT_LSTM"]
+
+
+def load(path, kind: str | None = None, backend: str = "auto", data_sha256: str | None = None):
+    """Forward model from a checkpoint file.
+
+    Args:
+      path: ``.pt`` checkpoint (see :mod:`finsim.surrogate.checkpoint`).
+      kind: ``"lstm"``, ``"dnn"`` or None (either).
+      backend: LSTM backend (``finsim.surrogate.infer.BACKENDS``).
+      data_sha256: if given, warn (:class:`DataMismatchWarning`, both hashes named)
+        when the checkpoint was trained on other data.
+
+    Raises:
+      FileNotFoundError, CheckpointError: see :func:`finsim.surrogate.checkpoint.read`.
+    """
+    ckpt = read(Path(path), kind=kind)
+    if data_sha256 is not None:
+        check_data(ckpt, data_sha256, path)
+    return from_checkpoint(ckpt, backend=backend)
+
+
+def load_default(backend: str = "auto") -> LSTMForwardModel:
+    """The shipped default LSTM forward model (trained on the default tank data, seed 0)."""
+    return load(DEFAULT_LSTM, kind="lstm", backend=backend)
+
+
+def load_default_dnn() -> DNNForwardModel:
+    """The shipped default DNN forward model."""
+    return load(DEFAULT_DNN, kind="dnn")

@@ -1,0 +1,330 @@
+"""Forward-model classes: gait -> thrust with the trained LSTM or DNN.
+
+Step of the data flow: gait -> motor histories -> **surrogate** -> thrust.
+
+:class:`LSTMForwardModel` and :class:`DNNForwardModel` implement
+:class:`finsim.forward.SymmetricForwardModel`: the base validates gaits (``ValueError``
+naming gait and bound) and applies the negative-thrust symmetry, so the networks see
+positive-half gaits only. Each call evaluates all ``n`` gaits in one batch.
+
+LSTM backends (``backend=``):
+
+* ``"torch"``: the plain ``nn.LSTM`` module on z-scored ``(n, 50, 6)`` inputs;
+  the reference.
+* ``"lean"``: the same network as a hand-rolled recurrence in torch with
+  preallocated buffers (see :class:`LeanLSTM`): the z-score is folded into the
+  weights, the 4 static kinematics (constant over the cycle) are projected once per
+  call, the two angle columns ride along in the recurrent matrix product, and the
+  gate order is permuted so one ``sigmoid_`` covers i, f and o. Equal to ``"torch"``
+  within 1e-5 N (``tests/test_surrogate_infer.py``).
+* ``"onnx"``: onnxruntime on the exported network (optional extra ``onnx``); the
+  fastest at small batches, where per-step overheads dominate the lean path.
+* ``"auto"`` (default): ``"onnx"`` for batches below ``ONNX_BELOW`` when
+  onnxruntime is installed, else ``"lean"``. The crossover comes from
+  ``scripts/benchmark_forward.py`` (``docs/benchmarks.md``).
+
+The motor histories come from :data:`finsim.motor.DEFAULT_MOTOR` through
+:class:`MotorAngles50`, a 50-sample resampling of the motor model's own lookup table
+(equal to ``MotorModel.histories(..., samples_per_cycle=50)`` within 1e-9 deg) that
+skips the rates and accelerations the network does not use.
+"""
+
+from __future__ import annotations
+
+import io
+import warnings
+from typing import Final
+
+import numpy as np
+import torch
+
+from finsim import gait as gait_mod
+from finsim import motor as motor_mod
+from finsim.forward import HISTORY_SAMPLES, SymmetricForwardModel
+from finsim.surrogate import checkpoint as ckpt_mod
+from finsim.surrogate.data import ZScore
+from finsim.surrogate.models import DNNThrust, LSTMThrust
+
+BACKENDS: Final = ("auto", "lean", "torch", "onnx")
+ONNX_BELOW: Final = 16  # "auto" uses onnxruntime for batches smaller than this
+
+
+def onnxruntime_available() -> bool:
+    try:
+        import onnxruntime  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+class MotorAngles50:
+    """Stroke and pitch angle histories at the 50 surrogate samples, for positive gaits.
+
+    Built from the motor model's lookup table (``finsim.motor._table``): the stroke
+    table is resampled once at phases ``j / 50``; the pitch, whose phase is shifted
+    by the offset, is interpolated per call exactly as the motor model does
+    (bilinear in amplitude and frequency, linear in phase).
+    """
+
+    def __init__(self, motor: motor_mod.MotorModel = motor_mod.DEFAULT_MOTOR):
+        amps, freqs, sx, _, _ = motor_mod._table(motor.stroke, "stroke")
+        pamps, pfreqs, px, _, _ = motor_mod._table(motor.pitch, "pitch")
+        n_ph = motor_mod.TABLE_PHASES
+        p = (np.arange(HISTORY_SAMPLES) / HISTORY_SAMPLES % 1.0) * n_ph
+        k0 = p.astype(int) % n_ph
+        wp = p - np.floor(p)
+        self._s50 = sx[..., k0] * (1 - wp) + sx[..., (k0 + 1) % n_ph] * wp  # (amps, freqs, 50)
+        self._p = px  # (amps, freqs, TABLE_PHASES)
+        self._amp0, self._f0 = amps[0], freqs[0]
+        self._na, self._nf = len(amps), len(freqs)
+        self._phase = np.arange(HISTORY_SAMPLES) / HISTORY_SAMPLES
+
+    def _corners(self, amp, ff):
+        ia = np.clip((amp - self._amp0) / motor_mod.TABLE_AMP_STEP_DEG, 0, self._na - 1 - 1e-9)
+        jf = np.clip((ff - self._f0) / motor_mod.TABLE_FREQ_STEP_HZ, 0, self._nf - 1 - 1e-9)
+        i0, j0 = ia.astype(int), jf.astype(int)
+        return i0, j0, (ia - i0)[:, None], (jf - j0)[:, None]
+
+    @staticmethod
+    def _bilinear(t, i0, j0, wa, wf):
+        return ((1 - wa) * ((1 - wf) * t[i0, j0] + wf * t[i0, j0 + 1])
+                + wa * ((1 - wf) * t[i0 + 1, j0] + wf * t[i0 + 1, j0 + 1]))
+
+    def __call__(self, gaits: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(stroke_deg, pitch_deg)``, each ``(n, 50)``, for positive-half gaits ``(n, 4)``."""
+        g = gaits
+        stroke = self._bilinear(self._s50, *self._corners(g[:, 0], g[:, 2]))
+        rows = self._bilinear(self._p, *self._corners(g[:, 1], g[:, 2]))  # (n, TABLE_PHASES)
+        n_ph = motor_mod.TABLE_PHASES
+        p = ((self._phase[None, :] + g[:, 3:4]) % 1.0) * n_ph
+        k0 = p.astype(int) % n_ph
+        wp = p - np.floor(p)
+        pitch = (np.take_along_axis(rows, k0, 1) * (1 - wp)
+                 + np.take_along_axis(rows, (k0 + 1) % n_ph, 1) * wp)
+        return stroke, pitch
+
+
+class LeanLSTM:
+    """The trained LSTM + head + z-scores as one lean recurrence (float32, no autograd).
+
+    ``__call__(static, stroke, pitch, mean_only)`` takes raw gaits ``(n, 4)`` and raw
+    angle histories ``(n, 50)`` deg and returns thrust in N: ``(n,)`` cycle means or
+    ``(n, 50)`` histories. Buffers are kept per batch size (the last few sizes).
+    """
+
+    def __init__(self, module: LSTMThrust, zscore: ZScore):
+        hs = module.hidden_size
+        lstm = module.lstm
+        w_ih = lstm.weight_ih_l0.detach().double()  # (4H, 6), gate rows i, f, g, o
+        w_hh = lstm.weight_hh_l0.detach().double()  # (4H, H)
+        b = (lstm.bias_ih_l0 + lstm.bias_hh_l0).detach().double()
+        perm = torch.cat([torch.arange(0, 2 * hs), torch.arange(3 * hs, 4 * hs), torch.arange(2 * hs, 3 * hs)])
+        w_ih, w_hh, b = w_ih[perm], w_hh[perm], b[perm]  # gate rows i, f, o, g
+        mu = torch.tensor(zscore.input_mean)
+        sd = torch.tensor(zscore.input_std)
+        w_in = w_ih / sd  # z-score folded in: W z(x) = (W / sd) x - (W / sd) mu
+        self.bias = (b - w_in @ mu).float().contiguous()  # (4H,)
+        self.w_static = w_in[:, :4].T.float().contiguous()  # (4, 4H)
+        self.w_aug = torch.cat([w_hh.T, w_in[:, 4:6].T], 0).float().contiguous()  # (H + 2, 4H)
+        w_head = module.head.weight.detach().double().reshape(-1)  # (H,)
+        self.w_head = (w_head * zscore.target_std).float().contiguous()
+        self.b_head = float(module.head.bias.detach().double() * zscore.target_std + zscore.target_mean)
+        self.hidden = hs
+        self._buffers: dict[int, tuple] = {}
+
+    def _get_buffers(self, n: int):
+        buf = self._buffers.get(n)
+        if buf is None:
+            hs = self.hidden
+            z = torch.zeros(HISTORY_SAMPLES + 1, n, hs + 2)  # (steps + 1, n, H + 2): [h_{t-1}, stroke_t, pitch_t]
+            gates = torch.empty(n, 4 * hs)
+            c = torch.empty(n, hs)
+            tc = torch.empty(n, hs)
+            views = (gates[:, :3 * hs], gates[:, 3 * hs:], gates[:, :hs], gates[:, hs:2 * hs],
+                     gates[:, 2 * hs:3 * hs], gates[:, 3 * hs:])
+            steps = [(z[t], z[t + 1, :, :hs]) for t in range(HISTORY_SAMPLES)]
+            buf = (z, gates, c, tc, views, steps)
+            if len(self._buffers) >= 4:
+                self._buffers.pop(next(iter(self._buffers)))
+            self._buffers[n] = buf
+        return buf
+
+    def __call__(self, static: np.ndarray, stroke: np.ndarray, pitch: np.ndarray, mean_only: bool):
+        n = static.shape[0]
+        hs = self.hidden
+        z, gates, c, tc, (sig, tnh, i, f, o, g), steps = self._get_buffers(n)
+        with torch.inference_mode():
+            const = torch.addmm(self.bias, torch.from_numpy(static.astype(np.float32)), self.w_static)
+            ang = np.stack([stroke, pitch], axis=-1).astype(np.float32).transpose(1, 0, 2)  # (50, n, 2)
+            z[:HISTORY_SAMPLES, :, hs:].copy_(torch.from_numpy(ang))
+            c.zero_()
+            w = self.w_aug
+            for zt, h_out in steps:
+                torch.addmm(const, zt, w, out=gates)
+                sig.sigmoid_()
+                tnh.tanh_()
+                c.mul_(f).addcmul_(i, g)
+                torch.tanh(c, out=tc)
+                torch.mul(o, tc, out=h_out)
+            h = z[1:, :, :hs]  # (50, n, H)
+            if mean_only:
+                return (h.mean(0) @ self.w_head + self.b_head).numpy().astype(float)
+            return (h @ self.w_head + self.b_head).T.numpy().astype(float)
+
+
+class RawLSTM(torch.nn.Module):
+    """The LSTM with its z-scores: raw ``static (n, 4)``, ``angles (n, 50, 2)`` deg -> thrust ``(n, 50)`` N.
+
+    This is the graph exported to ONNX (``finsim export onnx``), so an embedded
+    target needs no normalisation code.
+    """
+
+    def __init__(self, module: LSTMThrust, zscore: ZScore):
+        super().__init__()
+        self.net = module
+        self.register_buffer("mu", torch.tensor(zscore.input_mean, dtype=torch.float32))
+        self.register_buffer("sd", torch.tensor(zscore.input_std, dtype=torch.float32))
+        self.t_mean = float(zscore.target_mean)
+        self.t_std = float(zscore.target_std)
+
+    def forward(self, static: torch.Tensor, angles: torch.Tensor) -> torch.Tensor:
+        steps = angles.shape[1]
+        x = torch.cat([static.unsqueeze(1).expand(-1, steps, -1), angles], dim=2)  # (n, steps, 6)
+        return self.net((x - self.mu) / self.sd) * self.t_std + self.t_mean  # (n, steps)
+
+
+def onnx_bytes(raw: RawLSTM, opset: int = 17) -> bytes:
+    """Serialise :class:`RawLSTM` to ONNX (inputs ``static``, ``angles``; output ``thrust_n``)."""
+    buf = io.BytesIO()
+    example = (torch.zeros(2, 4), torch.zeros(2, HISTORY_SAMPLES, 2))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        torch.onnx.export(raw.eval(), example, buf, input_names=["static", "angles"],
+                          output_names=["thrust_n"], opset_version=opset, dynamo=False,
+                          dynamic_axes={"static": {0: "batch"}, "angles": {0: "batch"},
+                                        "thrust_n": {0: "batch"}})
+    return buf.getvalue()
+
+
+class _FastFold:
+    """Fast path of the base validation for the common case (all gaits positive, in bounds).
+
+    Returns exactly what ``SymmetricForwardModel._fold`` returns for such gaits and
+    defers every other case (reverse gaits, errors) to the base.
+    """
+
+    def _fold(self, gaits):
+        if type(gaits) is np.ndarray and gaits.ndim == 2 and gaits.shape[1] == 4 and gaits.dtype == np.float64:
+            if np.all((gaits >= gait_mod.LOWER) & (gaits <= gait_mod.UPPER)):  # False on NaN
+                return gaits.copy(), np.ones(len(gaits))
+        return super()._fold(gaits)
+
+
+class LSTMForwardModel(_FastFold, SymmetricForwardModel):
+    """The paper's LSTM forward model: thrust history from motor angle histories.
+
+    Args:
+      module: a trained :class:`LSTMThrust`.
+      zscore: its input and target statistics.
+      backend: one of ``BACKENDS`` (see the module docstring).
+      motor: the motor model that makes the input histories.
+      info: the checkpoint's metadata (``data``, ``training``, ``metrics``), if any.
+
+    ``mean_thrust_n(gaits) -> (n,)`` N is the mean of the 50-sample history;
+    ``thrust_history_n(gaits) -> (n, 50)`` N at phases ``j / 50``.
+    """
+
+    def __init__(self, module: LSTMThrust, zscore: ZScore, backend: str = "auto",
+                 motor: motor_mod.MotorModel = motor_mod.DEFAULT_MOTOR, info: dict | None = None):
+        if backend not in BACKENDS:
+            raise ValueError(f"backend = {backend!r}: must be one of {BACKENDS}")
+        if backend == "onnx" and not onnxruntime_available():
+            raise ValueError("backend = 'onnx' needs onnxruntime (pip install 'finsim[onnx]')")
+        self.module = module.eval()
+        self.zscore = zscore
+        self.backend = backend
+        self.info = info or {}
+        self.angles = MotorAngles50(motor)
+        self.lean = LeanLSTM(self.module, zscore)
+        self.raw = RawLSTM(self.module, zscore).eval()
+        self._ort = None
+        self._use_onnx_below = ONNX_BELOW if (backend == "auto" and onnxruntime_available()) else 0
+
+    # -- backends ---------------------------------------------------------------
+    def _session(self):
+        if self._ort is None:
+            import onnxruntime as ort
+
+            so = ort.SessionOptions()
+            so.intra_op_num_threads = 1
+            so.inter_op_num_threads = 1
+            self._ort = ort.InferenceSession(onnx_bytes(self.raw), so, providers=["CPUExecutionProvider"])
+        return self._ort
+
+    def _run(self, gaits: np.ndarray, mean_only: bool, backend: str | None = None):
+        backend = backend or self.backend
+        if len(gaits) == 0:
+            return np.zeros(0) if mean_only else np.zeros((0, HISTORY_SAMPLES))
+        stroke, pitch = self.angles(gaits)
+        if backend == "auto":
+            backend = "onnx" if len(gaits) < self._use_onnx_below else "lean"
+        if backend == "lean":
+            return self.lean(gaits, stroke, pitch, mean_only)
+        if backend == "onnx":
+            ang = np.stack([stroke, pitch], axis=-1).astype(np.float32)
+            out = self._session().run(None, {"static": gaits.astype(np.float32), "angles": ang})[0]
+        else:
+            with torch.inference_mode():
+                out = self.raw(torch.from_numpy(gaits.astype(np.float32)),
+                               torch.from_numpy(np.stack([stroke, pitch], -1).astype(np.float32))).numpy()
+        out = out.astype(float)
+        return out.mean(axis=1) if mean_only else out
+
+    def _positive_thrust_history_n(self, gaits):
+        return self._run(gaits, mean_only=False)
+
+    def _positive_mean_thrust_n(self, gaits):
+        return self._run(gaits, mean_only=True)
+
+    def with_backend(self, backend: str) -> "LSTMForwardModel":
+        """The same network with another backend (shares the weights)."""
+        return LSTMForwardModel(self.module, self.zscore, backend=backend, info=self.info)
+
+
+class DNNForwardModel(_FastFold, SymmetricForwardModel):
+    """The paper's DNN baseline: static kinematics -> mean thrust.
+
+    The DNN predicts no time history; ``thrust_history_n`` returns the mean repeated
+    over the 50 samples (a flat history with the right mean), so the protocol holds.
+    """
+
+    def __init__(self, module: DNNThrust, zscore: ZScore, info: dict | None = None):
+        self.module = module.eval()
+        self.zscore = zscore
+        self.info = info or {}
+        net = self.module.net
+        self._layers = [(m.weight.detach().double().T.numpy().copy(), m.bias.detach().double().numpy().copy())
+                        for m in net if isinstance(m, torch.nn.Linear)]
+
+    def _positive_mean_thrust_n(self, gaits):
+        x = self.zscore.inputs(gaits)  # (n, 4)
+        for k, (w, b) in enumerate(self._layers):
+            x = x @ w + b
+            if k < len(self._layers) - 1:
+                np.maximum(x, 0.0, out=x)
+        return self.zscore.thrust_n(x[:, 0])
+
+    def _positive_thrust_history_n(self, gaits):
+        return np.repeat(self._positive_mean_thrust_n(gaits)[:, None], HISTORY_SAMPLES, axis=1)
+
+
+def from_checkpoint(ckpt: dict, backend: str = "auto"):
+    """A forward model from a validated checkpoint dict."""
+    module = ckpt_mod.module_of(ckpt)
+    kind = ckpt["kind"]
+    n_features = ckpt["architecture"]["n_features"] if kind == "lstm" else ckpt["architecture"]["n_inputs"]
+    z = ZScore.from_dict(ckpt["normalisation"], int(n_features))
+    info = {k: ckpt[k] for k in ("data", "training", "metrics")}
+    if kind == "lstm":
+        return LSTMForwardModel(module, z, backend=backend, info=info)
+    return DNNForwardModel(module, z, info=info)

@@ -1,0 +1,214 @@
+"""``finsim train lstm|dnn``: fit a forward model to tank data and write its checkpoint.
+
+Step of the data flow: tank data -> **training** -> surrogate checkpoint.
+
+Defaults follow the paper (Forward Model Performance): LSTM 150 epochs, DNN 500
+epochs, z-scored inputs. Where the paper is silent (see ``docs/surrogate.md``):
+
+* Adam, learning rate ``3e-3`` with a cosine decay to 1 % of it over the run, mini
+  batches of 32, PyTorch's default initialisation; all from one ``seed`` (weights
+  and shuffling), run inside ``torch.random.fork_rng`` so the global RNG is untouched.
+* LSTM loss: mean squared error of the z-scored thrust history plus
+  ``mean_weight`` (default 1) times that of its cycle mean, because the searchers use
+  the mean; DNN loss: mean squared error of the z-scored mean thrust.
+* The holdout variant (``--holdout``) trains without the paper's holdout gaits
+  (ff = 1.25 Hz, offset 0, stroke or pitch amplitude 25 deg).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from finsim.paths import CHECKPOINT_DIR, REPO_DIR
+from finsim.surrogate import checkpoint as ckpt_mod
+from finsim.surrogate import data as data_mod
+from finsim.surrogate.models import DNNThrust, LSTMThrust
+
+DEFAULT_EPOCHS = {"lstm": 150, "dnn": 500}  # paper
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    """Training settings (stored in the checkpoint's ``training`` dict)."""
+
+    kind: str  # "lstm" or "dnn"
+    epochs: int  # passes over the training set
+    seed: int = 0  # seeds the initial weights and the shuffling
+    lr: float = 3e-3  # Adam learning rate at the start (cosine decay to lr_final_fraction * lr)
+    lr_final_fraction: float = 0.01  # final learning rate / initial learning rate
+    batch_size: int = 32  # samples per Adam step
+    mean_weight: float = 1.0  # LSTM: weight of the cycle-mean error in the loss
+    inputs: str = "motor"  # LSTM input histories: "motor" (model) or "tank" (measured)
+    holdout: bool = False  # leave out the paper's holdout gaits
+    threads: int = 1  # torch CPU threads while training (2 threads on 2 shared cores ran 30x slower)
+
+    def __post_init__(self):
+        if self.kind not in DEFAULT_EPOCHS:
+            raise ValueError(f"kind = {self.kind!r}: must be one of {tuple(DEFAULT_EPOCHS)}")
+        for name in ("epochs", "batch_size", "threads"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"{name} = {getattr(self, name)!r}: must be an integer >= 1")
+        if not (math.isfinite(self.lr) and self.lr > 0):
+            raise ValueError(f"lr = {self.lr!r}: must be a finite number > 0")
+        if not (0 < self.lr_final_fraction <= 1):
+            raise ValueError(f"lr_final_fraction = {self.lr_final_fraction!r}: must be in (0, 1]")
+        if not (math.isfinite(self.mean_weight) and self.mean_weight >= 0):
+            raise ValueError(f"mean_weight = {self.mean_weight!r}: must be a finite number >= 0")
+        if self.inputs not in data_mod.INPUT_SOURCES:
+            raise ValueError(f"inputs = {self.inputs!r}: must be one of {data_mod.INPUT_SOURCES}")
+
+
+def train(tank, config: TrainConfig, description: str = "", progress: bool = True):
+    """Train one model on ``tank`` and return ``(checkpoint, loss_per_epoch)``.
+
+    The checkpoint dict is ready for :func:`finsim.surrogate.checkpoint.save`; its
+    ``metrics`` hold the mean absolute average-thrust error (N) on the training gaits
+    and, for a holdout run, on the held-out gaits, both through the forward model
+    (motor-model histories, as the searchers use it).
+    """
+    from finsim.surrogate import infer
+
+    data_mod.check_tank(tank)
+    gaits = np.asarray(tank.gaits, float)
+    held = data_mod.holdout_mask(gaits) if config.holdout else np.zeros(len(gaits), bool)
+    train_idx = np.flatnonzero(~held)
+    if len(train_idx) == 0:
+        raise ValueError("training set is empty: every gait is in the holdout set")
+    if config.kind == "lstm":
+        x, y = data_mod.lstm_dataset(tank, train_idx, inputs=config.inputs)
+    else:
+        x, y = data_mod.dnn_dataset(tank, train_idx)
+    z = data_mod.ZScore.fit(x, y)
+    xt = torch.tensor(z.inputs(x), dtype=torch.float32)
+    yt = torch.tensor(z.targets(y), dtype=torch.float32)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(config.threads)
+    try:
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(config.seed)
+            module = LSTMThrust() if config.kind == "lstm" else DNNThrust()
+            gen = torch.Generator().manual_seed(config.seed)
+            losses = _fit(module, xt, yt, config, gen, progress)
+    finally:
+        torch.set_num_threads(threads)
+    module.eval()
+    ckpt = {
+        "format": ckpt_mod.FORMAT, "version": ckpt_mod.VERSION, "kind": config.kind,
+        "architecture": module.architecture(),
+        "state_dict": {k: v.detach().clone() for k, v in module.state_dict().items()},
+        "normalisation": z.to_dict(),
+        "data": {"sha256": data_mod.tank_hash(tank), "description": description,
+                 "n_gaits": int(len(gaits)), "n_train_gaits": int(len(train_idx)),
+                 "train_gaits": "holdout excluded" if config.holdout else "all",
+                 "inputs": config.inputs if config.kind == "lstm" else "static kinematics"},
+        "training": {k: (v if not isinstance(v, np.generic) else v.item())
+                     for k, v in dataclasses.asdict(config).items()},
+        "metrics": {"final_loss": float(losses[-1]), "loss_per_epoch": [float(v) for v in losses]},
+    }
+    model = infer.from_checkpoint(ckpt, backend="lean")
+    err = np.abs(model.mean_thrust_n(gaits) - data_mod.mean_thrust_n(tank))
+    ckpt["metrics"]["train_mean_abs_error_n"] = float(err[~held].mean())
+    if config.holdout:
+        ckpt["metrics"]["holdout_mean_abs_error_n"] = float(err[held].mean())
+    return ckpt, losses
+
+
+def _fit(module, x, y, config: TrainConfig, gen: torch.Generator, progress: bool) -> list[float]:
+    opt = torch.optim.Adam(module.parameters(), lr=config.lr)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(
+        opt, T_max=config.epochs, eta_min=config.lr * config.lr_final_fraction)
+    n = len(x)
+    losses = []
+    bar = tqdm(range(config.epochs), desc=f"train {config.kind}", disable=not progress, unit="epoch")
+    module.train()
+    for _ in bar:
+        perm = torch.randperm(n, generator=gen)
+        total = 0.0
+        for start in range(0, n, config.batch_size):
+            idx = perm[start:start + config.batch_size]
+            pred = module(x[idx])
+            loss = torch.mean((pred - y[idx]) ** 2)
+            if config.kind == "lstm" and config.mean_weight > 0:
+                loss = loss + config.mean_weight * torch.mean((pred.mean(1) - y[idx].mean(1)) ** 2)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            total += float(loss.detach()) * len(idx)
+        sched.step()
+        losses.append(total / n)
+        bar.set_postfix(loss=f"{losses[-1]:.4g}")
+    return losses
+
+
+def plot_losses(losses, path, title: str) -> Path:
+    """Write the loss-per-epoch curve (log scale) to ``path`` (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig, ax = plt.subplots(figsize=(5, 3.2))
+    ax.semilogy(np.arange(1, len(losses) + 1), losses)
+    ax.set_xlabel("epoch")
+    ax.set_ylabel("training loss (z-score units$^2$)")
+    ax.set_title(title)
+    ax.grid(True, which="both", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def load_tank(path: str | None, seed: int = 0):
+    """Tank data from ``path`` or, without one, the default virtual tank data (``seed``)."""
+    from finsim import tank
+
+    if path:
+        return tank.load(path), f"tank file {path}"
+    return tank.default_data(seed=seed), f"finsim default virtual tank data, seed {seed}"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("kind", choices=tuple(DEFAULT_EPOCHS), help="which model to train")
+    parser.add_argument("--data", default=None, help="tank data file (default: the virtual tank, --data-seed)")
+    parser.add_argument("--data-seed", type=int, default=0, help="seed of the default virtual tank data")
+    parser.add_argument("--epochs", type=int, default=None, help="epochs (default: lstm 150, dnn 500, as the paper)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of weights and shuffling")
+    parser.add_argument("--lr", type=float, default=3e-3, help="initial Adam learning rate")
+    parser.add_argument("--batch-size", type=int, default=32, help="samples per step")
+    parser.add_argument("--mean-weight", type=float, default=1.0, help="LSTM: weight of the cycle-mean error")
+    parser.add_argument("--inputs", choices=data_mod.INPUT_SOURCES, default="motor",
+                        help="LSTM input histories: motor model (as the paper) or the tank's measured angles")
+    parser.add_argument("--holdout", action="store_true", help="train without the paper's holdout gaits")
+    parser.add_argument("--out", default=None,
+                        help="checkpoint path (default finsim/checkpoints/<kind>_default.pt or _holdout.pt)")
+    parser.add_argument("--loss-png", default=None, help="loss curve PNG (default docs/img/loss_<out stem>.png)")
+    parser.add_argument("--threads", type=int, default=1, help="torch CPU threads while training")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def run(args: argparse.Namespace) -> int:
+    config = TrainConfig(kind=args.kind, epochs=args.epochs or DEFAULT_EPOCHS[args.kind], seed=args.seed,
+                         lr=args.lr, batch_size=args.batch_size, mean_weight=args.mean_weight,
+                         inputs=args.inputs, holdout=args.holdout, threads=args.threads)
+    tank, description = load_tank(args.data, args.data_seed)
+    out = Path(args.out) if args.out else CHECKPOINT_DIR / f"{args.kind}_{'holdout' if args.holdout else 'default'}.pt"
+    ckpt, losses = train(tank, config, description=description, progress=not args.no_progress)
+    ckpt_mod.save(out, ckpt)
+    png = Path(args.loss_png) if args.loss_png else REPO_DIR / "docs" / "img" / f"loss_{out.stem}.png"
+    plot_losses(losses, png, f"{args.kind} training loss ({ckpt['data']['train_gaits']} gaits)")
+    m = ckpt["metrics"]
+    print(f"wrote {out} ({out.stat().st_size / 1024:.0f} KiB) and {png}")
+    print(f"final loss {m['final_loss']:.4g}; mean average-thrust error on training gaits "
+          f"{m['train_mean_abs_error_n']:.4f} N"
+          + (f"; on held-out gaits {m['holdout_mean_abs_error_n']:.4f} N" if args.holdout else ""))
+    return 0
