@@ -1,0 +1,107 @@
+"""Motor model: tracking, saturation, lookup table, offset as a time shift, periodicity."""
+
+import numpy as np
+import pytest
+
+from finsim import motor
+
+M = motor.DEFAULT_MOTOR
+
+
+def test_slow_small_command_is_tracked():
+    g = np.array([[15.0, 15.0, 0.75, 0.0]])
+    amp = M.achieved_amplitude_deg(g)[0]
+    np.testing.assert_allclose(amp, [15.0, 15.0], rtol=0.01)
+    sub = motor.SUBSTEPS_PER_SETPOINT
+    spc = motor.SETPOINTS_PER_CYCLE * sub
+    # Stroke: steps of at most 15 sin(22.5 deg) = 5.7 deg are reached well inside one
+    # hold, so the history equals the staircase at the end of every hold.
+    cmd = motor.stroke_commands_deg([15.0])
+    x, _ = motor.simulate_servo(cmd, [0.75], motor.STROKE_LIMITS, samples_per_cycle=spc)
+    np.testing.assert_allclose(x[0, sub - 1::sub], cmd[0], atol=1e-9)
+    # Pitch: a 30 deg reversal at 180 deg/s takes 0.17 s = 2 holds at 0.75 Hz, so the
+    # set point is reached by the end of the second hold after each reversal.
+    cmd = motor.pitch_commands_deg([15.0])
+    x, _ = motor.simulate_servo(cmd, [0.75], motor.PITCH_LIMITS, samples_per_cycle=spc)
+    ends = x[0, sub - 1::sub]
+    reversal = np.flatnonzero(cmd[0] != np.roll(cmd[0], 1))  # holds where the command flips
+    assert len(reversal) == 2
+    settled = np.ones(16, bool)
+    settled[reversal] = False
+    np.testing.assert_allclose(ends[settled], cmd[0, settled], atol=1e-9)
+    assert np.all(np.abs(ends[reversal]) < 15.0)  # still on the way after one hold
+
+
+def test_fast_large_command_saturates():
+    g = np.array([[55.0, 55.0, 2.0, 0.0]])
+    amp = M.achieved_amplitude_deg(g)[0]
+    assert amp[0] < 0.9 * 55 and amp[1] < 0.9 * 55
+    # the velocity limit holds
+    h = M.histories(g, samples_per_cycle=256)
+    assert np.abs(h.stroke_rate_deg_s).max() <= motor.STROKE_LIMITS.max_vel_deg_s + 1e-9
+    assert np.abs(h.pitch_rate_deg_s).max() <= motor.PITCH_LIMITS.max_vel_deg_s + 1e-9
+
+
+def test_lookup_table_matches_direct_simulation():
+    # On the table's nodes (integer amplitude, frequency on the 0.025 Hz grid) the
+    # interpolation returns the simulation itself.
+    g = np.array([[40.0, 38.0, 1.5, 0.0], [17.0, 23.0, 0.775, 0.0]])
+    h = M.histories(g, samples_per_cycle=motor.TABLE_PHASES)
+    xs, _ = motor.simulate_servo(motor.stroke_commands_deg(g[:, 0]), g[:, 2], motor.STROKE_LIMITS)
+    xp, _ = motor.simulate_servo(motor.pitch_commands_deg(g[:, 1]), g[:, 2], motor.PITCH_LIMITS)
+    np.testing.assert_allclose(h.stroke_deg, xs, atol=1e-9)
+    np.testing.assert_allclose(h.pitch_deg, xp, atol=1e-9)
+    # Between nodes the servo's transitions are not linear in amplitude or frequency
+    # (acceleration-limited moves last ~sqrt(step)), so bilinear interpolation errs
+    # during a transition. Measured over 400 random gaits: max 0.99 deg (stroke),
+    # 0.78 deg (pitch), per-gait mean at most 0.27 deg. NOTE: motor.py's docstring
+    # claims 0.1 deg; that holds at the nodes only (reported to the lead).
+    rng = np.random.default_rng(0)
+    n = 8
+    sa, pa, ff = rng.uniform(0, 60, n), rng.uniform(0, 60, n), rng.uniform(0.75, 2.0, n)
+    g = np.stack([sa, pa, ff, np.zeros(n)], axis=1)
+    h = M.histories(g, samples_per_cycle=motor.TABLE_PHASES)
+    xs, _ = motor.simulate_servo(motor.stroke_commands_deg(sa), ff, motor.STROKE_LIMITS)
+    xp, _ = motor.simulate_servo(motor.pitch_commands_deg(pa), ff, motor.PITCH_LIMITS)
+    for got, ref in ((h.stroke_deg, xs), (h.pitch_deg, xp)):
+        assert np.abs(got - ref).mean(axis=1).max() < 0.3
+        assert np.abs(got - ref).max() < 1.5
+
+
+def test_pitch_offset_is_a_time_shift():
+    g0 = np.array([[32.0, 25.0, 1.25, 0.0]])
+    for o in (-0.0625, 0.03, 0.125):
+        g = g0.copy()
+        g[0, 3] = o
+        h = M.histories(g, samples_per_cycle=64)
+        h0 = M.histories(g0, samples_per_cycle=64, start_cycle=o)
+        np.testing.assert_allclose(h.pitch_deg, h0.pitch_deg, atol=1e-12)
+        # the stroke does not move with the offset
+        np.testing.assert_allclose(h.stroke_deg, M.histories(g0, samples_per_cycle=64).stroke_deg)
+
+
+def test_histories_are_periodic_and_rates_consistent():
+    g = np.array([[40.0, 32.0, 1.5, 0.0625], [15.0, 55.0, 0.75, 0.0]])
+    h = M.histories(g, samples_per_cycle=256, n_cycles=2)
+    np.testing.assert_allclose(h.stroke_deg[:, :256], h.stroke_deg[:, 256:], atol=1e-12)
+    np.testing.assert_allclose(h.pitch_deg[:, :256], h.pitch_deg[:, 256:], atol=1e-12)
+    # the direct simulation is periodic after the warm-up too
+    x, _ = motor.simulate_servo(motor.stroke_commands_deg([40.0]), [1.5], motor.STROKE_LIMITS,
+                                n_cycles=2)
+    np.testing.assert_allclose(x[:, :256], x[:, 256:], atol=1e-6)
+    # mean of the rate over a cycle vanishes; the integral of the rate is the angle change
+    dt = h.time_s[:, 1] - h.time_s[:, 0]
+    dx = np.cumsum(h.stroke_rate_deg_s[:, :256], axis=1) * dt[:, None]
+    assert np.abs(dx[:, -1]).max() < 1e-6 * 256 * 320
+
+
+def test_negative_amplitude_flips_history_and_bad_input_errors():
+    g = np.array([[25.0, 15.0, 1.0, 0.0]])
+    h = M.histories(g)
+    hm = M.histories(g * [-1, -1, 1, 1])
+    np.testing.assert_allclose(hm.stroke_deg, -h.stroke_deg)
+    np.testing.assert_allclose(hm.pitch_deg, -h.pitch_deg)
+    with pytest.raises(ValueError, match="flap_freq_hz = 3"):
+        M.histories([[10, 10, 3.0, 0]])
+    with pytest.raises(ValueError, match="max_vel_deg_s"):
+        motor.ServoLimits(max_vel_deg_s=-1.0, max_acc_deg_s2=1.0)
