@@ -18,16 +18,17 @@ def test_slow_small_command_is_tracked():
     # hold, so the history equals the staircase at the end of every hold.
     cmd = motor.stroke_commands_deg([15.0])
     x, _ = motor.simulate_servo(cmd, [0.75], motor.STROKE_LIMITS, samples_per_cycle=spc)
-    np.testing.assert_allclose(x[0, sub - 1::sub], cmd[0], atol=1e-9)
-    # Pitch: a 30 deg reversal at 180 deg/s takes 0.17 s = 2 holds at 0.75 Hz, so the
-    # set point is reached by the end of the second hold after each reversal.
+    np.testing.assert_allclose(np.roll(x[0, ::sub], -1), cmd[0], atol=1e-9)
+    # Pitch: a 30 deg reversal at 180 deg/s takes 0.17 s = 2 holds at 0.75 Hz (plus the
+    # acceleration phases), so the set point is reached by the end of the second hold.
     cmd = motor.pitch_commands_deg([15.0])
     x, _ = motor.simulate_servo(cmd, [0.75], motor.PITCH_LIMITS, samples_per_cycle=spc)
-    ends = x[0, sub - 1::sub]
+    ends = np.roll(x[0, ::sub], -1)  # state at the end of each hold
     reversal = np.flatnonzero(cmd[0] != np.roll(cmd[0], 1))  # holds where the command flips
     assert len(reversal) == 2
     settled = np.ones(16, bool)
     settled[reversal] = False
+    settled[(reversal + 1) % 16] = False
     np.testing.assert_allclose(ends[settled], cmd[0, settled], atol=1e-9)
     assert np.all(np.abs(ends[reversal]) < 15.0)  # still on the way after one hold
 
