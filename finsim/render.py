@@ -16,7 +16,8 @@ How a clip is made:
    millimetre for the hull's smooth motion), and the four fin joints to the motor
    model's steady-state histories of that cycle's gait at the cycle's phase
    (:meth:`finsim.motor.MotorModel.histories`: the histories the fin actuators
-   follow). Replaying rather than rendering inside the physics loop keeps the video
+   follow; a reverse gait runs its folded positive gait with the pitch negated, as
+   :meth:`finsim.env.UUVEnv.fin_commands_rad` does). Replaying rather than rendering inside the physics loop keeps the video
    independent of the plant (the point-mass plant has no MuJoCo model at all) and
    lets the frame rate differ from the control and physics rates.
 3. **Draw**: ``mujoco.Renderer`` on ``models/mjcf/scene.xml`` (shadow map lowered to
@@ -180,9 +181,9 @@ class _RecordingPlant:
     def step(self, gait):
         out = self._plant.step(gait)
         self.gaits.append(np.asarray(gait, dtype=float).reshape(4).copy())
-        self.times.append(float(out.time_s))
-        self.positions.append(float(out.position_m))
-        self.velocities.append(float(out.velocity_m_s))
+        self.times.append(float(self._plant.time_s))
+        self.positions.append(float(self._plant.position_m))
+        self.velocities.append(float(getattr(self._plant, "velocity_m_s", 0.0)))
         return out
 
 
@@ -250,18 +251,21 @@ def frame_states(rec: Recording, times_s: Sequence[float]) -> list[FrameState]:
     """The scene state at each of ``times_s`` (s), see the module docstring (Replay)."""
     from finsim.motor import MotorModel
 
+    from finsim import gait as gait_mod
+
     motor = MotorModel()
     t = np.asarray(times_s, dtype=float)
     k = rec.cycle_at(t)
     phase = rec.cycle_phase(t)
     x = rec.hull_position_m(t)
+    folded, sign = gait_mod.fold(rec.gaits)
     states = []
     for i in range(len(t)):
         g = rec.gaits[k[i]]
-        h = motor.histories(g[None, :], samples_per_cycle=1, n_cycles=1,
+        h = motor.histories(folded[k[i]][None, :], samples_per_cycle=1, n_cycles=1,
                             start_cycle=float(phase[i]))
         stroke = math.radians(float(h.stroke_deg[0, 0]))
-        pitch = math.radians(float(h.pitch_deg[0, 0]))
+        pitch = float(sign[k[i]]) * math.radians(float(h.pitch_deg[0, 0]))
         states.append(FrameState(
             time_s=float(t[i]), hull_position_m=float(x[i]),
             fin_angles_rad=(stroke, pitch, stroke, pitch), target_m=float(rec.target_m[k[i]]),

@@ -7,6 +7,7 @@ first imported, and other test modules may already have imported it in this proc
 from __future__ import annotations
 
 import ctypes.util
+import dataclasses
 import os
 import subprocess
 import sys
@@ -227,3 +228,13 @@ def test_bad_flags_fail_before_anything_runs(tmp_path, capsys):
     code = cli.main(["render", "--out", str(tmp_path / "x.mp4"), "--fps", "0"])
     assert code == 2
     assert not (tmp_path / "x.mp4").exists()
+
+
+def test_reverse_gait_runs_the_folded_gait_with_pitch_negated():
+    """As finsim.env does: the motors run (s, p, f, o) and the pitch history is negated."""
+    fwd = constant_acceleration_recording(periods=(0.8,))
+    rev = dataclasses.replace(fwd, gaits=np.array([[-40.0, -30.0, 1.25, -0.0]]))
+    times = np.linspace(0, 0.8, 9)[:-1]
+    for a, b in zip(render.frame_states(fwd, times), render.frame_states(rev, times)):
+        assert b.fin_angles_rad[0] == a.fin_angles_rad[0]
+        assert b.fin_angles_rad[1] == -a.fin_angles_rad[1]
