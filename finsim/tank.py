@@ -20,8 +20,12 @@ physics. For each gait (default: all 864 of :func:`finsim.gait.experimental_grid
    ``load_cell_noise_n`` (0.01 N) added;
 4. the recorded stroke and pitch angles: the true histories at the 50 phases plus
    white noise of ``angle_noise_deg`` (0.3 deg, encoder and sampling error);
-5. power: the hydrodynamic power of step 2 at the 50 phases (with the cycle gain, no
-   sensor noise; a computed quantity, not a measurement).
+5. power: the hydrodynamic power of step 2 (with the cycle gain, no sensor noise; a
+   computed quantity, not a measurement), each of the 50 samples the trapezoid average
+   over its 1/50-cycle bin of the fine samples. Single instantaneous samples would
+   alias: the reversible added-mass power follows the servo's short acceleration
+   spikes, and at 50 samples per cycle its sampled mean is not zero (up to -0.5 W);
+   the bin average makes the recorded mean power the mean of the fine history.
 
 Randomness comes only from ``np.random.default_rng(seed)``, drawn once for the whole
 run in a fixed order (cycle gains, stroke noise, pitch noise, thrust noise), so the
@@ -252,10 +256,29 @@ def run_tank(gaits=None, seed: int = 0, config: TankConfig = TankConfig(),
         rec = slice(fine, None, step)  # drop the warm-up cycle, keep phases j / 50
         shape = (len(gc), nc, m)
         out["thrust_n"][sl] = filtered[:, rec].reshape(shape) + thrust_noise[sl]
-        out["power_w"][sl] = power[:, rec].reshape(shape)
+        out["power_w"][sl] = _bin_average(power, fine, step).reshape(shape)
         out["stroke_deg"][sl] = h.stroke_deg[:, rec].reshape(shape) + stroke_noise[sl]
         out["pitch_deg"][sl] = h.pitch_deg[:, rec].reshape(shape) + pitch_noise[sl]
     return TankData(gaits=g.copy(), seed=int(seed), metadata=config.metadata(), **out)
+
+
+def _bin_average(x, fine, step):
+    """Trapezoid average of ``x`` over the bin of width ``step`` centred on each kept sample.
+
+    ``x`` is ``(k, (1 + n_cycles) * fine)`` with the warm-up cycle first; the result is
+    ``(k, n_cycles * fine // step)`` at the samples ``fine, fine + step, ...``. The
+    weights (1/2, 1, ..., 1, 1/2) / step sum to one and every fine sample of the record
+    gets total weight 1/step, so the mean over cycles equals the mean of ``x``
+    (periodic steady state).
+    """
+    n_keep = (x.shape[1] - fine) // step
+    half = step // 2
+    idx = fine + step * np.arange(n_keep)[:, None] + np.arange(-half, half + 1)[None, :]
+    w = np.ones(2 * half + 1)
+    w[[0, -1]] = 0.5
+    w /= w.sum()
+    idx = np.where(idx >= x.shape[1], idx - x.shape[1] + fine, idx)  # wrap (periodic)
+    return np.einsum("kjw,w->kj", x[:, idx], w)
 
 
 def _low_pass(x, dt_s, tau_s):
