@@ -214,7 +214,8 @@ def test_unknown_name_and_bad_options_are_value_errors():
     for name, opts in [("hjps", {"mesh": -1.0}), ("gps", {"precision": 4.0}),
                        ("gps", {"mesh_divider": 1.0}), ("mc", {"n_samples": 0}),
                        ("mc", {"n_samples": 2.5}), ("map", {"keep": 0}),
-                       ("gps", {"max_evals": float("nan")})]:
+                       ("gps", {"max_evals": float("nan")}), ("gps", {"mesh_size": 2.0}),
+                       ("mc", {"method": "Powell"})]:
         with pytest.raises(ValueError, match=next(iter(opts))):
             make_searcher(name, MODEL, **opts)
 

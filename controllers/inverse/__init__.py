@@ -23,6 +23,8 @@ The forward model is any object with ``mean_thrust_n(gaits (n, 4)) -> (n,)`` (an
 
 from __future__ import annotations
 
+import inspect
+
 from controllers.inverse.base import Searcher
 from controllers.inverse.loss import MAX_TARGET_N, Objective, SearchResult
 from controllers.inverse.monte_carlo import MonteCarloSearcher
@@ -42,6 +44,20 @@ def make_searcher(name: str, forward_model, **options) -> Searcher:
     Raises:
       ValueError: unknown name (the message lists the names) or a bad option (named).
     """
+    classes = {"mc": MonteCarloSearcher, "hjps": PatternSearcher,
+               "gps": GeneralizedPatternSearcher, "map": ThrustMapSearcher,
+               "nelder-mead": ScipySearcher, "powell": ScipySearcher,
+               "pymoo-ps": PymooPatternSearcher}
+    if name in classes:
+        allowed = set()
+        for cls in classes[name].__mro__:
+            if "__init__" in vars(cls):
+                allowed |= set(inspect.signature(cls.__init__).parameters)
+        allowed -= {"self", "forward_model", "common", "method"}
+        unknown = sorted(set(options) - allowed)
+        if unknown:
+            raise ValueError(f"{name}: unknown option(s) {', '.join(unknown)}; "
+                             f"allowed: {', '.join(sorted(allowed))}")
     if name == "mc":
         return MonteCarloSearcher(forward_model, **options)
     if name == "hjps":
