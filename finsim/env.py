@@ -41,7 +41,9 @@ joints are dynamically decoupled from the hull's surge (zero cross terms in the 
 matrix, fin centres of mass on their hinge axes, ``tests/test_mjcf.py``) and their servos
 see only their own state, so their motion over a cycle does not depend on the hull loads.
 Each cycle is therefore run twice from the same state: a first pass records the fins'
-angles, rates and accelerations (``qacc`` at every step), :func:`finsim.hydro.fin_loads`
+angles and rates at every step and their realised accelerations ``(qvel_{k+1} - qvel_k)
+/ dt`` (MuJoCo's ``qacc`` is not the step's velocity change under the implicit servo
+damping, and the added-mass force averages to zero only with the realised one), :func:`finsim.hydro.fin_loads`
 evaluates them in one vectorised call, and the second pass applies the loads. Running
 the hydrodynamics per step in Python would cost about 0.7 ms a step. For the free model
 the first pass neglects the (small) effect of the hull attitude on the stiff fin servos.
@@ -531,18 +533,25 @@ class UUVEnv:
         spec = mujoco.mjtState.mjSTATE_INTEGRATION
         state = np.empty(mujoco.mj_stateSize(m, spec))
         mujoco.mj_getState(m, d, state, spec)
-        ctrl, qpos, qvel, qacc = d.ctrl, d.qpos, d.qvel, d.qacc
+        ctrl, qpos, qvel = d.ctrl, d.qpos, d.qvel
         fq, fv = self._fq, self._fv
         q = np.empty((n, 4))
         qd = np.empty((n, 4))
         qdd = np.empty((n, 4))
         step = mujoco.mj_step
+        qd_end = np.empty(4)
         for k in range(n):
             ctrl[:] = table[k]
             q[k] = qpos[fq]
             qd[k] = qvel[fv]
             step(m, d)
-            qdd[k] = qacc[fv]  # acceleration at the start of step k
+        qd_end[:] = qvel[fv]
+        # Realised acceleration over step k, (qvel_{k+1} - qvel_k) / dt: with the implicit
+        # servo damping MuJoCo's qacc is not the velocity change of the step, and only
+        # the realised one keeps the added-mass force's cycle mean at zero.
+        qdd[:-1] = np.diff(qd, axis=0)
+        qdd[-1] = qd_end - qd[-1]
+        qdd /= m.opt.timestep
         self._check(where="blade-element first pass")
         mujoco.mj_setState(m, d, state, spec)
         mujoco.mj_forward(m, d)

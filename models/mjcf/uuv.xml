@@ -17,7 +17,7 @@
     <body name="hull" pos="0 0 0" childclass="uuv" gravcomp="1">
       <!-- armature: surge added mass of the spheroid, kg; damping: linear hull drag,
            N s/m (the quadratic term is the custom numeric hull_drag_quadratic_n_s2_m2). -->
-      <joint name="hull_surge" type="slide" axis="1 0 0" armature="0.2674" damping="0.05"/>
+      <joint name="hull_surge" type="slide" axis="1 0 0" armature="0.5765" damping="0.05"/>
       <include file="uuv_body.xml"/>
     </body>
   </worldbody>

@@ -24,10 +24,10 @@
              w = 2 pi 25 rad/s (25 Hz servo bandwidth), see README.md. -->
         <position ctrlrange="-1.3963 1.3963" dampratio="1"/>
         <default class="stroke">
-          <position kp="35.5"/>
+          <position kp="31.0"/>
         </default>
         <default class="pitch">
-          <position kp="25.3"/>
+          <position kp="25.1"/>
         </default>
       </default>
       <default class="thrust">
@@ -41,7 +41,7 @@
   <custom>
     <!-- Vehicle constants finsim.env reads by name (units in the names). -->
     <numeric name="water_density_kg_m3" data="1000"/>
-    <numeric name="hull_drag_quadratic_n_s2_m2" data="1.131"/>
+    <numeric name="hull_drag_quadratic_n_s2_m2" data="1.767"/>
   </custom>
 
   <actuator>

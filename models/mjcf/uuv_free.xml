@@ -11,12 +11,12 @@
 
   <worldbody>
     <body name="hull" pos="0 0 0" childclass="uuv" gravcomp="1">
-      <joint name="hull_surge" type="slide" axis="1 0 0" armature="0.2674" damping="0.05"/>
-      <joint name="hull_sway" type="slide" axis="0 1 0" armature="4.046" damping="0.5"/>
-      <joint name="hull_heave" type="slide" axis="0 0 1" armature="4.046" damping="0.5"/>
+      <joint name="hull_surge" type="slide" axis="1 0 0" armature="0.5765" damping="0.05"/>
+      <joint name="hull_sway" type="slide" axis="0 1 0" armature="6.077" damping="0.5"/>
+      <joint name="hull_heave" type="slide" axis="0 0 1" armature="6.077" damping="0.5"/>
       <!-- armature: pitch/yaw added inertia of the spheroid, kg m^2 (roll gets it too, an
            overestimate: a ball joint has one armature for its three axes). -->
-      <joint name="hull_rotation" type="ball" armature="0.0592" damping="0.02"/>
+      <joint name="hull_rotation" type="ball" armature="0.0822" damping="0.02"/>
       <include file="uuv_body.xml"/>
     </body>
   </worldbody>
