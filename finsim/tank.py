@@ -322,7 +322,7 @@ def save(data: TankData, path) -> Path:
         with os.fdopen(fd, "wb") as fh, zipfile.ZipFile(fh, "w", zipfile.ZIP_STORED) as zf:
             for name, arr in arrays.items():
                 buf = io.BytesIO()
-                np.lib.format.write_array(buf, np.ascontiguousarray(arr), allow_pickle=False)
+                np.lib.format.write_array(buf, np.asarray(arr, order="C"), allow_pickle=False)
                 info = zipfile.ZipInfo(name + ".npy", date_time=_ZIP_DATE)
                 info.external_attr = 0o644 << 16
                 zf.writestr(info, buf.getvalue())
