@@ -1,0 +1,182 @@
+"""State estimation: a constant-velocity Kalman filter on the surge position sensor.
+
+Step of the data flow: sensors -> **estimator** -> PID.
+
+The paper's PID acts on the vehicle position; it does not say how the position is
+measured or filtered. finsim's vehicle has a noisy position sensor sampled at a fixed
+rate (several samples per flapping cycle), and this filter (``filterpy.kalman``, after
+Bar-Shalom, Li and Kirubarajan, *Estimation with Applications to Tracking and
+Navigation*, 2001, sec. 6.3: the discretised continuous white-noise acceleration
+model) estimates position and velocity from those samples for the PID.
+
+Model, state ``x = [position_m, velocity_m_s]``, one step of ``dt`` s between samples:
+
+* ``x_k+1 = F x_k + B u_k + w_k``, ``F = [[1, dt], [0, 1]]``, ``B = [[dt^2/2], [dt]]``,
+  ``u`` an optional known acceleration (m/s^2, e.g. applied thrust minus modelled drag
+  over the effective mass);
+* ``w`` white with ``Q = q [[dt^3/3, dt^2/2], [dt^2/2, dt]]``, ``q`` the spectral
+  density of the unmodelled acceleration (m^2/s^3), ``accel_noise_psd_m2_s3``;
+* ``z_k = H x_k + v_k``, ``H = [1, 0]``, ``R = sigma^2`` with ``sigma`` the sensor's
+  noise standard deviation, ``position_noise_m``.
+
+The filter runs at the sensor rate over the samples of each cycle
+(:meth:`PositionKalman.update_samples`). With ``q`` fixed and a fixed sample period the
+gain converges to the steady-state gain of the discrete algebraic Riccati equation
+(tested against ``scipy.linalg.solve_discrete_are``); with ``q = 0`` the estimate is the
+least-squares straight-line fit of the samples (tested).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+from filterpy.kalman import KalmanFilter
+
+
+@dataclasses.dataclass(frozen=True)
+class KalmanConfig:
+    """Noise model and start of the position/velocity Kalman filter (SI).
+
+    Raises:
+      ValueError: a negative or non-finite noise or initial standard deviation, or a
+        zero sensor noise (the update would divide by zero).
+    """
+
+    position_noise_m: float = 0.02  # sensor noise standard deviation (R = sigma^2), m
+    accel_noise_psd_m2_s3: float = 0.01  # spectral density q of unmodelled acceleration, m^2/s^3
+    initial_position_std_m: float = 0.1  # prior standard deviation of the position, m
+    initial_velocity_std_m_s: float = 0.1  # prior standard deviation of the velocity, m/s
+
+    def __post_init__(self):
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"KalmanConfig.{f.name} = {v!r}: must be a finite number >= 0")
+        if self.position_noise_m <= 0:
+            raise ValueError(
+                f"KalmanConfig.position_noise_m = {self.position_noise_m!r}: must be > 0 "
+                "(the filter needs a non-singular sensor covariance)"
+            )
+
+
+def transition(dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(F (2, 2), B (2, 1))`` of the constant-velocity model over ``dt_s`` seconds."""
+    F = np.array([[1.0, dt_s], [0.0, 1.0]])
+    B = np.array([[0.5 * dt_s * dt_s], [dt_s]])
+    return F, B
+
+
+def process_noise(dt_s: float, accel_noise_psd_m2_s3: float) -> np.ndarray:
+    """``Q (2, 2)``: the continuous white-noise acceleration model discretised over ``dt_s``."""
+    q = accel_noise_psd_m2_s3
+    return q * np.array([[dt_s**3 / 3.0, dt_s**2 / 2.0], [dt_s**2 / 2.0, dt_s]])
+
+
+def steady_state_gain(dt_s: float, config: KalmanConfig) -> np.ndarray:
+    """Steady-state Kalman gain ``K (2, 1)`` from the discrete Riccati equation.
+
+    ``P`` (the prior covariance) solves ``P = F P F' - F P H' (H P H' + R)^-1 H P F' + Q``
+    and ``K = P H' (H P H' + R)^-1``. Needs ``accel_noise_psd_m2_s3 > 0``.
+    """
+    import scipy.linalg
+
+    if config.accel_noise_psd_m2_s3 <= 0:
+        raise ValueError("steady_state_gain: accel_noise_psd_m2_s3 must be > 0 for a steady state")
+    F, _ = transition(dt_s)
+    H = np.array([[1.0, 0.0]])
+    R = np.array([[config.position_noise_m**2]])
+    Q = process_noise(dt_s, config.accel_noise_psd_m2_s3)
+    P = scipy.linalg.solve_discrete_are(F.T, H.T, Q, R)
+    return P @ H.T @ np.linalg.inv(H @ P @ H.T + R)
+
+
+class PositionKalman:
+    """Constant-velocity Kalman filter over position samples (``filterpy.kalman.KalmanFilter``).
+
+    Use :meth:`reset` with the first reading, then :meth:`update_samples` with each
+    cycle's sample times and readings; :attr:`position_m` and :attr:`velocity_m_s` are
+    the estimate at the last sample time, :meth:`predict_to` extrapolates it.
+    """
+
+    def __init__(self, config: KalmanConfig | None = None):
+        self.config = KalmanConfig() if config is None else config
+        if not isinstance(self.config, KalmanConfig):
+            raise ValueError(
+                f"PositionKalman: config must be a KalmanConfig, got {type(self.config).__name__}"
+            )
+        self.kf = KalmanFilter(dim_x=2, dim_z=1, dim_u=1)
+        self.kf.H = np.array([[1.0, 0.0]])
+        self.kf.R = np.array([[self.config.position_noise_m**2]])
+        self.time_s = 0.0
+        self.reset(0.0, 0.0)
+
+    def reset(self, position_m: float, time_s: float, velocity_m_s: float = 0.0) -> None:
+        """Start at ``position_m`` (m), ``velocity_m_s`` at ``time_s`` with the prior covariance."""
+        c = self.config
+        self.kf.x = np.array([[float(position_m)], [float(velocity_m_s)]])
+        self.kf.P = np.diag([c.initial_position_std_m**2, c.initial_velocity_std_m_s**2])
+        self.time_s = float(time_s)
+
+    def _predict(self, dt_s: float, accel_m_s2: float) -> None:
+        if dt_s <= 0:
+            return
+        F, B = transition(dt_s)
+        self.kf.predict(u=np.array([[accel_m_s2]]), B=B, F=F,
+                        Q=process_noise(dt_s, self.config.accel_noise_psd_m2_s3))
+
+    def update_samples(self, times_s, positions_m, accel_m_s2=0.0) -> None:
+        """Predict to each sample time and update with its reading.
+
+        Args:
+          times_s: sample times, s, shape ``(k,)``, increasing and after the last one.
+          positions_m: sensor readings, m, shape ``(k,)``.
+          accel_m_s2: known acceleration over each interval ending at a sample, m/s^2,
+            a scalar or shape ``(k,)``.
+
+        Raises:
+          ValueError: mismatched shapes, non-finite readings or times going backwards.
+        """
+        t = np.atleast_1d(np.asarray(times_s, dtype=float))
+        z = np.atleast_1d(np.asarray(positions_m, dtype=float))
+        a = np.broadcast_to(np.asarray(accel_m_s2, dtype=float), t.shape)
+        if t.shape != z.shape or t.ndim != 1:
+            raise ValueError(
+                f"PositionKalman.update_samples: times_s {t.shape} and positions_m {z.shape} "
+                "must be 1-D of the same length"
+            )
+        if not (np.all(np.isfinite(t)) and np.all(np.isfinite(z)) and np.all(np.isfinite(a))):
+            raise ValueError("PositionKalman.update_samples: times, readings and accelerations must be finite")
+        if t.size and (t[0] < self.time_s - 1e-12 or np.any(np.diff(t) < 0)):
+            raise ValueError(
+                f"PositionKalman.update_samples: sample times must increase from the filter time "
+                f"{self.time_s:g} s; got {t[:3]}..."
+            )
+        for tk, zk, ak in zip(t, z, a):
+            self._predict(tk - self.time_s, ak)
+            self.kf.update(np.array([[zk]]))
+            self.time_s = float(tk)
+
+    def predict_to(self, time_s: float, accel_m_s2: float = 0.0) -> None:
+        """Advance the estimate (without a measurement) to ``time_s``."""
+        self._predict(float(time_s) - self.time_s, accel_m_s2)
+        self.time_s = max(self.time_s, float(time_s))
+
+    @property
+    def position_m(self) -> float:
+        return float(self.kf.x[0, 0])
+
+    @property
+    def velocity_m_s(self) -> float:
+        return float(self.kf.x[1, 0])
+
+    @property
+    def gain(self) -> np.ndarray:
+        """The last update's Kalman gain ``K (2, 1)``."""
+        return np.array(self.kf.K, dtype=float).reshape(2, 1)
+
+    @property
+    def covariance(self) -> np.ndarray:
+        """Posterior covariance ``P (2, 2)`` (m^2, m^2/s, m^2/s^2)."""
+        return np.array(self.kf.P, dtype=float)

@@ -1,0 +1,111 @@
+"""Kalman filter on the position sensor: closed forms (least squares, Riccati) and noise."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from controllers.estimation import KalmanConfig, PositionKalman, process_noise, steady_state_gain, transition
+
+
+def test_zero_process_noise_equals_least_squares_line():
+    # q = 0 and a diffuse prior: the filter is recursive least squares, so its estimate
+    # at the last sample is the least-squares straight line through the readings.
+    rng = np.random.default_rng(3)
+    t = np.arange(1, 41) * 0.05
+    z = 1.5 + 0.4 * t + rng.normal(0.0, 0.03, t.size)
+    cfg = KalmanConfig(position_noise_m=0.03, accel_noise_psd_m2_s3=0.0,
+                       initial_position_std_m=1e4, initial_velocity_std_m_s=1e4)
+    kf = PositionKalman(cfg)
+    kf.reset(0.0, 0.0)
+    kf.update_samples(t, z)
+    slope, intercept = np.polyfit(t, z, 1)
+    assert kf.velocity_m_s == pytest.approx(slope, abs=1e-6)
+    assert kf.position_m == pytest.approx(intercept + slope * t[-1], abs=1e-6)
+
+
+def test_constant_velocity_converges_to_truth():
+    rng = np.random.default_rng(4)
+    t = np.arange(1, 2001) * 0.02
+    truth = 2.0 - 0.3 * t
+    kf = PositionKalman(KalmanConfig(position_noise_m=0.05, accel_noise_psd_m2_s3=1e-4))
+    kf.reset(0.0, 0.0)
+    kf.update_samples(t, truth + rng.normal(0.0, 0.05, t.size))
+    sd = np.sqrt(np.diag(kf.covariance))
+    assert abs(kf.position_m - truth[-1]) < 4 * sd[0]
+    assert abs(kf.velocity_m_s + 0.3) < 4 * sd[1]
+    assert sd[0] < 0.05 / 3
+
+
+def test_gain_converges_to_discrete_riccati_solution():
+    cfg = KalmanConfig(position_noise_m=0.02, accel_noise_psd_m2_s3=0.05)
+    dt = 0.04
+    kf = PositionKalman(cfg)
+    kf.reset(0.0, 0.0)
+    kf.update_samples(np.arange(1, 401) * dt, np.zeros(400))
+    np.testing.assert_allclose(kf.gain, steady_state_gain(dt, cfg), rtol=1e-8)
+
+
+def test_estimate_beats_raw_sensor_and_matches_riccati_variance():
+    # Truth: a random-acceleration trajectory from exactly the filter's model.
+    rng = np.random.default_rng(5)
+    cfg = KalmanConfig(position_noise_m=0.05, accel_noise_psd_m2_s3=0.02)
+    dt, n = 0.02, 6000
+    F, _ = transition(dt)
+    L = np.linalg.cholesky(process_noise(dt, cfg.accel_noise_psd_m2_s3))
+    x = np.zeros(2)
+    kf = PositionKalman(cfg)
+    kf.reset(0.0, 0.0)
+    est_err, raw_err = [], []
+    for k in range(1, n + 1):
+        x = F @ x + L @ rng.normal(size=2)
+        z = x[0] + rng.normal(0.0, cfg.position_noise_m)
+        kf.update_samples([k * dt], [z])
+        if k > 200:
+            est_err.append(kf.position_m - x[0])
+            raw_err.append(z - x[0])
+    rms_est = float(np.sqrt(np.mean(np.square(est_err))))
+    rms_raw = float(np.sqrt(np.mean(np.square(raw_err))))
+    assert rms_est < 0.6 * rms_raw
+    # Posterior steady-state std from the Riccati solution: (I - K H) P_prior.
+    K = steady_state_gain(dt, cfg)
+    import scipy.linalg
+    P = scipy.linalg.solve_discrete_are(F.T, np.array([[1.0], [0.0]]),
+                                        process_noise(dt, cfg.accel_noise_psd_m2_s3),
+                                        np.array([[cfg.position_noise_m**2]]))
+    post = (np.eye(2) - K @ np.array([[1.0, 0.0]])) @ P
+    assert rms_est == pytest.approx(math.sqrt(post[0, 0]), rel=0.1)
+
+
+def test_known_acceleration_input_removes_lag():
+    # Constant acceleration, low process noise: with u the estimate has no lag.
+    t = np.arange(1, 301) * 0.02
+    a = 0.2
+    truth = 0.5 * a * t**2
+    cfg = KalmanConfig(position_noise_m=0.01, accel_noise_psd_m2_s3=1e-6)
+    with_u, without_u = PositionKalman(cfg), PositionKalman(cfg)
+    for kf in (with_u, without_u):
+        kf.reset(0.0, 0.0)
+    with_u.update_samples(t, truth, accel_m_s2=a)
+    without_u.update_samples(t, truth)
+    assert abs(with_u.position_m - truth[-1]) < 1e-6
+    assert abs(with_u.velocity_m_s - a * t[-1]) < 1e-6
+    assert abs(without_u.velocity_m_s - a * t[-1]) > 1e-3
+
+
+@pytest.mark.parametrize("field, value", [
+    ("position_noise_m", -0.1), ("position_noise_m", 0.0), ("accel_noise_psd_m2_s3", -1.0),
+    ("initial_position_std_m", math.nan),
+])
+def test_bad_noise_raises(field, value):
+    with pytest.raises(ValueError, match=field):
+        KalmanConfig(**{field: value})
+
+
+def test_samples_going_backwards_raise():
+    kf = PositionKalman()
+    kf.reset(0.0, 1.0)
+    with pytest.raises(ValueError, match="increase"):
+        kf.update_samples([0.5], [0.0])
