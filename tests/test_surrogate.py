@@ -243,3 +243,58 @@ def test_dnn_numpy_path_equals_torch_module(dnn_ckpt):
     with torch.inference_mode():
         zt = m.module(torch.tensor(m.zscore.inputs(g), dtype=torch.float32)).double().numpy()
     np.testing.assert_allclose(m.mean_thrust_n(g), m.zscore.thrust_n(zt), atol=1e-5)
+
+
+# -- evaluation -------------------------------------------------------------------------
+def test_mean_abs_error_known_answer():
+    from finsim.surrogate.evaluate import mean_abs_error_n
+
+    class Constant:
+        def mean_thrust_n(self, gaits):
+            return np.full(len(gaits), 0.5)
+
+    g = _small_gaits()[:4]
+    measured = np.array([0.5, 0.7, 0.2, 0.5])
+    assert mean_abs_error_n(Constant(), g, measured) == pytest.approx((0.2 + 0.3) / 4, abs=1e-15)
+    assert np.isnan(mean_abs_error_n(Constant(), g[:0], measured[:0]))
+
+
+def test_evaluate_rows_and_markdown_block(tank, lstm_ckpt, dnn_ckpt, tmp_path):
+    from finsim.surrogate import evaluate as ev
+
+    paths = {}
+    for name, ckpt in (("lstm", lstm_ckpt), ("dnn", dnn_ckpt)):
+        paths[name] = ckpt_mod.save(tmp_path / f"{name}.pt", ckpt)
+    for name, kind in (("lstm_h", "lstm"), ("dnn_h", "dnn")):
+        ckpt, _ = train_mod.train(tank, train_mod.TrainConfig(kind=kind, epochs=1, holdout=True), progress=False)
+        paths[name] = ckpt_mod.save(tmp_path / f"{name}.pt", ckpt)
+    res = ev.evaluate(tank, paths["lstm"], paths["dnn"], paths["lstm_h"], paths["dnn_h"], progress=False)
+    rows = res["rows"]
+    n = len(tank.gaits)
+    assert rows[("LSTM", "all gaits")][1] == n
+    n_att = rows[("DNN", "attainable gaits")][1]
+    assert n_att + rows[("DNN", "unattainable gaits")][1] == n
+    # the all-gaits error is the gait-weighted mean of the two subsets
+    e_all = rows[("DNN", "all gaits")][0]
+    e_a, e_u = rows[("DNN", "attainable gaits")][0], rows[("DNN", "unattainable gaits")][0]
+    assert e_all == pytest.approx((n_att * e_a + (n - n_att) * e_u) / n, rel=1e-12)
+    assert rows[("LSTM holdout", "all held out")][1] == int(data_mod.holdout_mask(tank.gaits).sum())
+    assert res["sources"]["LSTM holdout"] == "lstm_h.pt"
+    md = tmp_path / "s.md"
+    md.write_text(f"# T\n\nintro\n\n{ev.BEGIN}\nPREVIOUS TABLE\n{ev.END}\n\ntail\n")
+    ev.write_markdown(ev.format_table(res), md)
+    text = md.read_text()
+    assert "PREVIOUS TABLE" not in text and text.startswith("# T\n\nintro") and text.rstrip().endswith("tail")
+    assert "| LSTM | all gaits |" in text and "0.0174" in text
+
+
+def test_evaluate_warns_on_checkpoints_of_other_data(tank, lstm_file, dnn_ckpt, tmp_path):
+    from finsim.surrogate import evaluate as ev
+
+    dnn = ckpt_mod.save(tmp_path / "dnn.pt", dnn_ckpt)
+    other = data_mod.SyntheticTank(tank.gaits, tank.stroke_deg, tank.pitch_deg, tank.thrust_n * 1.01)
+    h = data_mod.tank_hash(other)
+    with pytest.warns(DataMismatchWarning, match=h):
+        with pytest.raises(FileNotFoundError, match="none.pt"):
+            ev.evaluate(other, lstm_file, dnn, tmp_path / "none.pt", tmp_path / "none2.pt", progress=False,
+                        train_missing=False)

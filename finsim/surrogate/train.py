@@ -6,10 +6,10 @@ Defaults follow the paper (Forward Model Performance): LSTM 150 epochs, DNN 500
 epochs, z-scored inputs. Where the paper is silent (see ``docs/surrogate.md``):
 
 * Adam, learning rate ``3e-3`` with a cosine decay to 1 % of it over the run, mini
-  batches of 32, PyTorch's default initialisation; all from one ``seed`` (weights
+  batches of 16, PyTorch's default initialisation; all from one ``seed`` (weights
   and shuffling), run inside ``torch.random.fork_rng`` so the global RNG is untouched.
 * LSTM loss: mean squared error of the z-scored thrust history plus
-  ``mean_weight`` (default 1) times that of its cycle mean, because the searchers use
+  ``mean_weight`` (default 10) times that of its cycle mean, because the searchers use
   the mean; DNN loss: mean squared error of the z-scored mean thrust.
 * The holdout variant (``--holdout``) trains without the paper's holdout gaits
   (ff = 1.25 Hz, offset 0, stroke or pitch amplitude 25 deg).
@@ -43,8 +43,8 @@ class TrainConfig:
     seed: int = 0  # seeds the initial weights and the shuffling
     lr: float = 3e-3  # Adam learning rate at the start (cosine decay to lr_final_fraction * lr)
     lr_final_fraction: float = 0.01  # final learning rate / initial learning rate
-    batch_size: int = 32  # samples per Adam step
-    mean_weight: float = 1.0  # LSTM: weight of the cycle-mean error in the loss
+    batch_size: int = 16  # samples per Adam step
+    mean_weight: float = 10.0  # LSTM: weight of the cycle-mean error in the loss
     inputs: str = "motor"  # LSTM input histories: "motor" (model) or "tank" (measured)
     holdout: bool = False  # leave out the paper's holdout gaits
     threads: int = 1  # torch CPU threads while training (2 threads on 2 shared cores ran 30x slower)
@@ -184,8 +184,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--epochs", type=int, default=None, help="epochs (default: lstm 150, dnn 500, as the paper)")
     parser.add_argument("--seed", type=int, default=0, help="seed of weights and shuffling")
     parser.add_argument("--lr", type=float, default=3e-3, help="initial Adam learning rate")
-    parser.add_argument("--batch-size", type=int, default=32, help="samples per step")
-    parser.add_argument("--mean-weight", type=float, default=1.0, help="LSTM: weight of the cycle-mean error")
+    parser.add_argument("--batch-size", type=int, default=16, help="samples per step")
+    parser.add_argument("--mean-weight", type=float, default=10.0, help="LSTM: weight of the cycle-mean error")
     parser.add_argument("--inputs", choices=data_mod.INPUT_SOURCES, default="motor",
                         help="LSTM input histories: motor model (as the paper) or the tank's measured angles")
     parser.add_argument("--holdout", action="store_true", help="train without the paper's holdout gaits")

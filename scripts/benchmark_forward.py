@@ -1,0 +1,97 @@
+"""Benchmark the LSTM forward model: microseconds per gait of ``mean_thrust_n``.
+
+Runs every backend (plain torch ``nn.LSTM``, the lean recurrence, onnxruntime, and
+``auto``) at batch sizes 1, 8, 50 and 500 on one core (``torch.set_num_threads(1)``,
+onnxruntime with one intra-op thread) and reports medians over repeated calls. The
+time is the whole ``mean_thrust_n`` call: validation, symmetry fold, motor histories
+and network. Budget (issue 3): <= 40 us per gait at batch 50, <= 150 us at batch 1.
+
+Usage::
+
+    python scripts/benchmark_forward.py            # print the table
+    python scripts/benchmark_forward.py --write    # also update docs/benchmarks.md
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import time
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+
+from finsim import gait as gait_mod  # noqa: E402
+from finsim.motor import DEFAULT_MOTOR  # noqa: E402
+from finsim.surrogate import DEFAULT_LSTM, load  # noqa: E402
+from finsim.surrogate.infer import MotorAngles50, onnxruntime_available  # noqa: E402
+
+BATCHES = (1, 8, 50, 500)
+SECTION = "## Forward models (LSTM inference)"
+DOC = Path(__file__).resolve().parents[1] / "docs" / "benchmarks.md"
+
+
+def median_us_per_gait(fn, gaits, min_time_s: float = 0.6, min_reps: int = 15) -> float:
+    fn(gaits)  # warm up (buffers, onnx session)
+    times = []
+    start = time.perf_counter()
+    while len(times) < min_reps or time.perf_counter() - start < min_time_s:
+        t0 = time.perf_counter()
+        fn(gaits)
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times)) * 1e6 / len(gaits)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--write", action="store_true", help="update the section in docs/benchmarks.md")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    rng = np.random.default_rng(args.seed)
+    model = load(DEFAULT_LSTM, kind="lstm", backend="torch")
+    backends = ["torch", "lean"] + (["onnx"] if onnxruntime_available() else []) + ["auto"]
+    rows = {}
+    for n in BATCHES:
+        g = gait_mod.project_to_domain(rng.uniform(gait_mod.LOWER, gait_mod.UPPER, size=(n, 4)))
+        for b in backends:
+            rows[(b, n)] = median_us_per_gait(model.with_backend(b).mean_thrust_n, g)
+        angles = MotorAngles50()
+        rows[("motor angles (lean)", n)] = median_us_per_gait(angles, g)
+        rows[("motor histories (MotorModel)", n)] = median_us_per_gait(
+            lambda x: DEFAULT_MOTOR.histories(x, samples_per_cycle=50), g)
+    names = backends + ["motor angles (lean)", "motor histories (MotorModel)"]
+    lines = ["| path | " + " | ".join(f"batch {n}" for n in BATCHES) + " |",
+             "|---|" + "---:|" * len(BATCHES)]
+    for b in names:
+        label = f"`mean_thrust_n`, backend `{b}`" if b in backends else b
+        lines.append(f"| {label} | " + " | ".join(f"{rows[(b, n)]:.1f}" for n in BATCHES) + " |")
+    table = "\n".join(lines)
+    env = (f"{platform.processor() or platform.machine()}, torch {torch.__version__}, 1 thread; "
+           f"medians of repeated calls, us per gait")
+    print(env)
+    print(table)
+    if args.write:
+        body = (f"{SECTION}\n\n`python scripts/benchmark_forward.py --write` ({env}). Whole "
+                "`mean_thrust_n` call: validation, symmetry fold, motor histories, network. "
+                "Budget: <= 40 us/gait at batch 50, <= 150 us at batch 1. The motor rows are "
+                "the input-history part alone.\n\n" + table + "\n")
+        text = DOC.read_text() if DOC.exists() else "# Benchmarks\n"
+        if SECTION in text:
+            head, rest = text.split(SECTION, 1)
+            nxt = rest.find("\n## ")
+            text = head + body + (rest[nxt:] if nxt >= 0 else "")
+        else:
+            text = text.rstrip() + "\n\n" + body
+        DOC.write_text(text)
+        print(f"wrote {DOC}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
