@@ -1,7 +1,6 @@
 """Virtual tank: generation, deterministic file, loaders and their errors."""
 
 import dataclasses
-import json
 
 import numpy as np
 import pytest
