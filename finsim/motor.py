@@ -26,8 +26,10 @@ state (after ``WARMUP_CYCLES``).
 Speed: the response to a command depends on (|amplitude|, ff) only (plus the shift
 for the pitch offset), so :class:`MotorModel` tabulates it once over a grid of
 amplitudes and frequencies and interpolates (bilinear in amplitude and frequency,
-linear in phase). The table is within 0.1 deg of the direct simulation
-(``tests/test_motor.py``); the direct simulation is :func:`simulate_servo`.
+linear in phase). At the table's grid points it equals the direct simulation
+(:func:`simulate_servo`); between them, over 400 random gaits, the worst error was
+about 1 deg and the per-gait mean error at most 0.3 deg, where the servo's
+saturation makes the response kink (``tests/test_motor.py`` checks these bounds).
 
 Fitted limits (``scripts/fit_motor.py``, table in ``docs/motor.md``): chosen so that
 the achieved amplitude falls below 95 % of the command close to the paper's
