@@ -22,7 +22,7 @@ import time
 
 import numpy as np
 
-from finsim import synthetic
+from finsim import cliutil, synthetic
 
 
 def main(argv=None) -> int:
@@ -40,12 +40,10 @@ def main(argv=None) -> int:
         torch.set_num_threads(1)
     model = synthetic.load_forward_model(args.model)
     sets = synthetic.datasets(0, args.per_set)
-    from tqdm import tqdm
-
     names = [n.strip() for n in args.searchers.split(",") if n.strip()]
     lines = ["| searcher | median ms per call | worst ms per call | mean calls | max calls | max gaits | build s |",
              "|---|---|---|---|---|---|---|"]
-    bar = tqdm(total=len(names) * 3 * len(sets) * args.per_set, desc="benchmark", unit="call")
+    bar = cliutil.progress(total=len(names) * 3 * len(sets) * args.per_set, desc="benchmark", unit="call")
     for name in names:
         t0 = time.perf_counter()
         s = make_searcher(name, model)

@@ -261,11 +261,16 @@ def test_each_candidate_set_is_one_batched_call():
     mc = make_searcher("mc", model).search(0.9, cur, 1.0, 0.0)
     assert model.batches == [1, 50] and mc.n_calls == 2
     model.batches.clear()
-    r = make_searcher("map", model).search(0.9, cur, 1.0, 0.0)
-    assert model.batches[0] > 1000  # the thrust map, built once per model
-    assert len(model.batches) - 1 == r.n_calls and r.n_calls <= 5
+    ms = make_searcher("map", model)
+    n_build = len(model.batches)
+    assert sum(model.batches) == ms.map.n_gaits and max(model.batches) <= 4096  # map, once
+    r = ms.search(0.9, cur, 1.0, 0.0)
+    search_batches = model.batches[n_build:]
+    assert len(search_batches) == r.n_calls <= 1 + ms.max_iterations
+    assert all(b <= ms.keep for b in search_batches[1:])  # one gait per live start
+    assert sum(search_batches) == r.n_evals <= 1 + ms.n_starts + ms.n_nearest + ms.keep * 6
     model.batches.clear()
-    r2 = make_searcher("map", model).search(0.9, cur, 1.0, 0.0)  # cached map
+    r2 = make_searcher("map", model).search(0.9, cur, 1.0, 0.0)  # map cached per model
     assert len(model.batches) == r2.n_calls
 
 

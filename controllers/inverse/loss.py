@@ -227,6 +227,17 @@ class Objective:
         for k, t, p in zip(new_keys, thrust, power):
             self._cache[k] = (float(t), float(p))
 
+    def seed(self, z, thrust_n) -> None:
+        """Enter known thrusts (N) of normalised positive-half points ``(k, 4)`` in the cache.
+
+        For values the same forward model already computed (a precomputed map); they do
+        not count as evaluations or calls. Only for ``w_e = 0`` (no power is stored).
+        """
+        if self.w_e > 0.0:
+            raise ValueError("Objective.seed: seeded points carry no power; not allowed with w_e > 0")
+        for row, t in zip(np.atleast_2d(z), np.asarray(thrust_n, dtype=float).reshape(-1)):
+            self._cache.setdefault(self.key(row), (float(t), float("nan")))
+
     def terms(self, z) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(loss, thrust_n, thrust_loss_n, kinematic_loss, efficiency_loss), each ``(k,)``.
 

@@ -1,46 +1,54 @@
-"""finsim's own searcher ("map"): a precomputed thrust map for warm starts, refined by a
-batched multi-start pattern search.
+"""finsim's own searcher ("map"): a precomputed thrust map for warm starts and gradients,
+refined by batched level-set Newton steps on the real forward model.
 
 Step of the data flow: thrust request -> **inverse model** -> next gait.
 
-Why: GPS is local. From the current gait it can only walk downhill on the loss, so a
-large thrust step or a high kinematic weight leaves it in a poorer local minimum, and
-each poll costs a forward call. The forward model is fixed for the whole mission, so
-finsim evaluates it once on a grid of the attainable positive half and reuses it.
+Why: GPS is local, and with the LSTM the cost of a search is the number of gaits it
+evaluates (about 70 us each) plus about 0.25 ms per forward call. GPS evaluates 8
+gaits per poll and refines a mesh by halving. The forward model does not change
+during a mission, so finsim evaluates it once on a grid and reuses it twice: to
+choose warm starts and to know the thrust gradient everywhere without evaluating it.
 
 Design:
 
-1. **Thrust map** (once per forward model, one batched call, cached per model object):
-   a grid with ``map_spacing_steps`` (default 1 step) along every normalised axis over
-   ``LOWER..UPPER``, projected onto the domain and de-duplicated, so the attainability
-   lines are on the map (about 7000 gaits at the default). It holds ``T`` and, when the
-   model has power, ``P``.
-2. **Warm starts** per request: the map's loss against the current gait and the target
-   (cheap array arithmetic, no forward call) ranks the grid. Starts are the projected
-   current gait, the ``n_starts`` best map points (at least ``2 * map_spacing`` apart
-   so they are not one basin) and the ``n_nearest`` map points nearest in ``L_k``
-   among those within ``thrust_tol_n`` of the target.
-3. **Refinement: level-set Newton steps**, all starts in ONE batched call per
-   iteration. Each live point ``z`` is evaluated together with its forward-difference
-   neighbours ``z + h e_i`` (``h = fd_step_steps``, backward where the forward point
-   would leave the domain), which gives ``T(z)`` and the gradient ``g``. The next point
-   is the point of the linearised level set ``T(z) + g . (y - z) = T_target`` that is
-   closest to the *current gait* ``z_c``::
+1. **Thrust map** (once per forward model, cached on the model object): the regular
+   grid of the normalised box ``LOWER..UPPER`` with ``map_spacing_steps`` (default 1
+   step) along every axis (12 x 12 x 11 x 9 = 14 256 nodes). Only in-domain gaits are
+   evaluated: each node is projected onto the domain (an unattainable node lands on an
+   attainability line, the high-thrust edge) and takes its projection's thrust, which
+   is what the saturating motors would realise; the 10 530 distinct projected gaits are
+   evaluated in batched calls of at most 4096. The gradient field ``dT/dz`` (N per
+   step) is the central difference of the node values (``np.gradient``).
+2. **Warm starts** per request, without a forward call: the map's in-domain points are
+   ranked by the full loss against the current gait and the target; the starts are the
+   projected current gait, the ``n_starts`` best map points (at least
+   ``2 * map_spacing`` apart, so not one basin) and the ``n_nearest`` points nearest in
+   ``L_k`` among those within ``thrust_tol_n`` of the target. A map point's thrust is
+   the forward model's own value, so it enters the search's cache without a call.
+3. **Refinement by level-set Newton steps**, every live start in ONE batched call per
+   iteration. From a point ``z`` with thrust ``T`` and gradient ``g`` the next point is
+   the point of the linearised level set ``T + g . (y - z) = T_target`` nearest the
+   *current gait* ``z_c``::
 
-       y = z_c + (T_target - T(z) - g . (z_c - z)) g / |g|^2
+       y = z_c + (T_target - T - g . (z_c - z)) g / |g|^2
 
-   projected onto the domain; coordinates the projection clips are then held and the
-   step is re-solved on the free ones (one active-set pass). Why: with a loss
-   ``w_t |dT| + w_k |dz|`` the optimum near a point where ``w_t |g| > w_k`` lies on the
-   level set ``T = T_target`` at its point nearest the current gait; where
-   ``w_t |g| < w_k`` it is the current gait itself, which is always a candidate. So the
-   same step serves every weight, and converges quadratically in thrust where a
-   pattern search halves a mesh. After the first call only the ``keep`` best starts
-   continue; a start stops when its thrust is within ``tol_n`` of the target. The
-   answer is the evaluated point of lowest loss. ``1 + max_iterations`` calls bound the
-   worst-case time by design.
+   projected onto the domain; coordinates the projection clips are held and the step is
+   re-solved on the free ones (one active-set pass). Why this step: for the loss
+   ``w_t |dT| + w_k |dz|`` the local optimum lies on the level set at its point nearest
+   the current gait where ``w_t |g| > w_k``, and is the current gait itself otherwise
+   (always a candidate), so one step serves every weight. ``g`` at a new point is the
+   map's gradient there (multilinear interpolation) corrected along the step ``s`` by
+   the secant condition ``g . s = T(y) - T(z)`` (a rank-one, Broyden-type update), so
+   each iteration costs one gait per start and the thrust error falls superlinearly.
+   The first step of the current gait's start uses the map's interpolated thrust, so
+   the start and all first steps share the first call. After the first call the
+   ``keep`` best starts continue; a start stops within ``tol_n`` of the target. The
+   answer is the evaluated point of lowest loss.
+4. **Bounded cost**: at most ``1 + max_iterations`` calls (default 7) and
+   ``1 + n_starts + n_nearest + keep * max_iterations`` gaits (default 17) per search,
+   whatever the request.
 
-Domain: every point is projected (``finsim.gait.project_to_domain``).
+Domain: every evaluated point is projected (``finsim.gait.project_to_domain``).
 """
 
 from __future__ import annotations
@@ -54,45 +62,78 @@ from controllers.inverse.loss import Objective, has_power, project_z
 from finsim import gait as gait_mod
 
 _MAP_CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+_BUILD_BATCH = 4096  # gaits per forward call while building the map
 
 
-def map_grid(spacing_steps: float) -> np.ndarray:
-    """Normalised positive-half grid points projected onto the domain, ``(n, 4)``."""
+def grid_axes(spacing_steps: float) -> list[np.ndarray]:
+    """Normalised grid coordinates along each axis, spacing <= ``spacing_steps``."""
     lo = gait_mod.to_normalised(gait_mod.LOWER)[0]
     hi = gait_mod.to_normalised(gait_mod.UPPER)[0]
-    axes = []
-    for a, b in zip(lo, hi):
-        n = int(np.ceil((b - a) / spacing_steps - 1e-9)) + 1
-        axes.append(np.linspace(a, b, n))
-    mesh = np.meshgrid(*axes, indexing="ij")
-    z = np.stack([m.ravel() for m in mesh], axis=1)
-    z = project_z(z)
-    return np.unique(np.round(z, 9), axis=0)
+    return [np.linspace(a, b, int(np.ceil((b - a) / spacing_steps - 1e-9)) + 1)
+            for a, b in zip(lo, hi)]
+
+
+def _batched(fn, gaits: np.ndarray) -> np.ndarray:
+    out = [np.asarray(fn(gaits[i:i + _BUILD_BATCH]), dtype=float).reshape(-1)
+           for i in range(0, len(gaits), _BUILD_BATCH)]
+    res = np.concatenate(out)
+    if res.shape[0] != len(gaits):
+        raise ValueError(f"forward model returned {res.shape[0]} values for {len(gaits)} gaits")
+    return res
 
 
 class ThrustMap:
-    """Thrust (and power) of a forward model on :func:`map_grid`.
+    """Thrust (and power) of a forward model on a regular grid and the domain's edge.
 
-    Attributes: ``z`` ``(n, 4)`` normalised gaits, ``thrust_n`` ``(n,)``, ``power_w``
-    ``(n,)`` or ``None``.
+    Attributes:
+      axes: 4 arrays of normalised grid coordinates.
+      grid_thrust_n: ``(n0, n1, n2, n3)`` thrust on the regular grid, N.
+      grid_grad: ``(n0, n1, n2, n3, 4)`` ``dT/dz``, N per step.
+      z: ``(m, 4)`` distinct projected nodes (all in the domain), ``thrust_n`` ``(m,)``,
+        ``power_w`` ``(m,)`` or None.
+      n_gaits: gaits evaluated to build the map.
     """
 
     def __init__(self, forward_model, spacing_steps: float = 1.0):
         self.spacing_steps = float(spacing_steps)
-        self.z = map_grid(self.spacing_steps)
+        self.axes = grid_axes(self.spacing_steps)
+        shape = tuple(len(a) for a in self.axes)
+        mesh = np.meshgrid(*self.axes, indexing="ij")
+        nodes = np.stack([m.ravel() for m in mesh], axis=1)  # (N, 4)
+        # Only in-domain gaits are evaluated: an unattainable node takes the thrust of
+        # its projection (what the saturating motors would realise).
+        self.z, inverse = np.unique(np.round(project_z(nodes), 9), axis=0, return_inverse=True)
         gaits = gait_mod.from_normalised(self.z)
-        self.thrust_n = np.asarray(forward_model.mean_thrust_n(gaits), dtype=float).reshape(-1)
-        if self.thrust_n.shape[0] != self.z.shape[0]:
-            raise ValueError(
-                f"forward_model.mean_thrust_n returned {self.thrust_n.shape[0]} values for "
-                f"{self.z.shape[0]} gaits"
-            )
+        self.thrust_n = _batched(forward_model.mean_thrust_n, gaits)
+        self.n_gaits = len(gaits)
+        self.grid_thrust_n = self.thrust_n[inverse.reshape(-1)].reshape(shape)
+        self.grid_grad = np.stack(np.gradient(self.grid_thrust_n, *self.axes), axis=-1)
         self.power_w = None
         if has_power(forward_model):
             try:
-                self.power_w = np.asarray(forward_model.mean_power_w(gaits), dtype=float).reshape(-1)
-            except ValueError:  # a model that declares power but cannot give it
+                self.power_w = _batched(forward_model.mean_power_w, gaits)
+            except ValueError:  # declares power but cannot give it
                 self.power_w = None
+        self._lo = np.array([a[0] for a in self.axes])
+        self._h = np.array([a[1] - a[0] for a in self.axes])
+        self._n = np.array(shape)
+
+    def interpolate(self, z) -> tuple[np.ndarray, np.ndarray]:
+        """Multilinear interpolation at normalised points ``(k, 4)``: thrust ``(k,)``, grad ``(k, 4)``."""
+        z = np.atleast_2d(np.asarray(z, dtype=float))
+        u = (z - self._lo) / self._h
+        i0 = np.clip(np.floor(u).astype(int), 0, self._n - 2)
+        t = np.clip(u - i0, 0.0, 1.0)
+        thrust = np.zeros(len(z))
+        grad = np.zeros((len(z), 4))
+        for corner in range(16):
+            bits = np.array([(corner >> b) & 1 for b in range(4)])
+            idx = i0 + bits
+            w = np.prod(np.where(bits == 1, t, 1.0 - t), axis=1)
+            ii = tuple(idx[:, a] for a in range(4))
+            thrust += w * self.grid_thrust_n[ii]
+            grad += w[:, None] * self.grid_grad[ii]
+        return thrust, grad
 
 
 def thrust_map(forward_model, spacing_steps: float = 1.0) -> ThrustMap:
@@ -112,32 +153,28 @@ class ThrustMapSearcher(Searcher):
 
     Options: ``map_spacing_steps`` (1.0), ``n_starts`` (3), ``n_nearest`` (1),
     ``thrust_tol_n`` (0.02 N, for the nearest thrust-matching starts), ``keep`` (2),
-    ``fd_step_steps`` (0.1 steps), ``max_iterations`` (4), ``tol_n`` (1e-4 N), plus the
-    common options of :class:`~controllers.inverse.base.Searcher`.
-    The map is built at construction (one batched call of about 10^4 gaits, cached
-    per forward model).
+    ``max_iterations`` (6), ``tol_n`` (1e-4 N), plus the common options of
+    :class:`~controllers.inverse.base.Searcher`. The map is built at construction
+    (cached per forward model).
     """
 
     name = "map"
 
     def __init__(self, forward_model, map_spacing_steps: float = 1.0, n_starts: int = 3,
                  n_nearest: int = 1, thrust_tol_n: float = 0.02, keep: int = 2,
-                 fd_step_steps: float = 0.1, max_iterations: int = 4, tol_n: float = 1e-4,
-                 **common):
+                 max_iterations: int = 6, tol_n: float = 1e-4, **common):
         super().__init__(forward_model, **common)
         self.map_spacing_steps = check_positive("map_spacing_steps", map_spacing_steps)
         self.n_starts = check_positive("n_starts", n_starts, integer=True, allow_zero=True)
         self.n_nearest = check_positive("n_nearest", n_nearest, integer=True, allow_zero=True)
         self.thrust_tol_n = check_positive("thrust_tol_n", thrust_tol_n)
         self.keep = check_positive("keep", keep, integer=True)
-        self.fd_step_steps = check_positive("fd_step_steps", fd_step_steps)
-        self.max_iterations = check_positive("max_iterations", max_iterations, integer=True,
-                                             allow_zero=True)
+        self.max_iterations = check_positive("max_iterations", max_iterations, integer=True)
         self.tol_n = check_positive("tol_n", tol_n, allow_zero=True)
         self.map = thrust_map(forward_model, self.map_spacing_steps)
 
-    def warm_starts(self, obj: Objective) -> np.ndarray:
-        """Starts ``(s, 4)`` for one request; row 0 is the projected current gait."""
+    def warm_starts(self, obj: Objective) -> tuple[np.ndarray, np.ndarray]:
+        """Map starts ``(s, 4)`` and their thrust ``(s,)`` (N) for one request."""
         mp = self.map
         lt = np.abs(obj.target_w - mp.thrust_n)
         lk = np.sqrt(np.sum((mp.z - obj.z_current) ** 2, axis=1))
@@ -145,39 +182,19 @@ class ThrustMapSearcher(Searcher):
         if obj.w_e > 0.0 and mp.power_w is not None:
             approx = approx + obj.w_e * obj.efficiency_loss(mp.thrust_n, mp.power_w)
         min_sep = 2.0 * self.map_spacing_steps
-        chosen: list[np.ndarray] = []
+        chosen: list[int] = []
         for i in np.argsort(approx, kind="stable"):
             if len(chosen) >= self.n_starts:
                 break
-            if all(np.linalg.norm(mp.z[i] - c) >= min_sep for c in chosen):
-                chosen.append(mp.z[i])
+            if all(np.linalg.norm(mp.z[i] - mp.z[c]) >= min_sep for c in chosen):
+                chosen.append(int(i))
         if self.n_nearest:
             near = np.flatnonzero(lt <= self.thrust_tol_n)
             for i in near[np.argsort(lk[near], kind="stable")][: self.n_nearest]:
-                chosen.append(mp.z[i])
-        starts = np.asarray([obj.z_start] + chosen)
-        first = np.unique(np.round(starts, 9), axis=0, return_index=True)[1]
-        return starts[np.sort(first)]
-
-    def stencils(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Difference stencils of points ``z`` ``(s, 4)``.
-
-        Returns ``points (s, 5, 4)`` (the point, then one neighbour per axis) and the
-        signed steps ``(s, 4)``: ``+h`` where the forward neighbour is in the domain,
-        else ``-h`` where the backward one is, else 0 (no gradient along that axis).
-        """
-        h = self.fd_step_steps
-        s = len(z)
-        eye = np.eye(4) * h
-        fwd = z[:, None, :] + eye[None]  # (s, 4, 4)
-        bwd = z[:, None, :] - eye[None]
-        pf = project_z(fwd.reshape(-1, 4)).reshape(s, 4, 4)
-        pb = project_z(bwd.reshape(-1, 4)).reshape(s, 4, 4)
-        ok_f = np.all(np.abs(pf - fwd) < 1e-12, axis=2)  # (s, 4)
-        ok_b = np.all(np.abs(pb - bwd) < 1e-12, axis=2)
-        steps = np.where(ok_f, h, np.where(ok_b, -h, 0.0))
-        nb = np.where(ok_f[..., None], pf, np.where(ok_b[..., None], pb, z[:, None, :]))
-        return np.concatenate([z[:, None, :], nb], axis=1), steps
+                if int(i) not in chosen:
+                    chosen.append(int(i))
+        idx = np.asarray(chosen, dtype=int)
+        return mp.z[idx], mp.thrust_n[idx]
 
     def newton_step(self, obj: Objective, z, thrust_n, grad) -> np.ndarray:
         """Point of the linearised level set nearest the current gait, projected, ``(4,)``."""
@@ -185,7 +202,7 @@ class ThrustMapSearcher(Searcher):
         g = np.asarray(grad, dtype=float)
         gg = float(g @ g)
         if gg <= 1e-18:
-            return z.copy()
+            return np.asarray(z, dtype=float).copy()
         y = zc + (obj.target_w - thrust_n - g @ (zc - z)) / gg * g
         py = project_z(y)[0]
         held = ~np.isclose(py, y, atol=1e-9, rtol=0)
@@ -194,36 +211,56 @@ class ThrustMapSearcher(Searcher):
             gff = float(gf @ gf)
             if gff > 1e-18:
                 base = np.where(held, py, zc)
-                y2 = base + (obj.target_w - thrust_n - g @ (base - z)) / gff * gf
-                py = project_z(y2)[0]
+                py = project_z(base + (obj.target_w - thrust_n - g @ (base - z)) / gff * gf)[0]
         return py
 
     def _run(self, obj: Objective, rng: np.random.Generator):
-        pts = self.warm_starts(obj)  # (s, 4) current points of the live starts
-        best_z, best_f = obj.z_start.copy(), float("inf")
-        n_iter = 0
-        while len(pts) and not obj.exhausted:
-            stencil, steps = self.stencils(pts)  # (s, 5, 4), (s, 4)
-            loss, thrust, _, _, _ = obj.terms(stencil.reshape(-1, 4))  # ONE call, all starts
-            loss = loss.reshape(len(pts), 5)
-            thrust = thrust.reshape(len(pts), 5)
-            j = np.unravel_index(int(np.argmin(loss)), loss.shape)
-            if loss[j] < best_f:
-                best_f, best_z = float(loss[j]), stencil[j].copy()
-            if n_iter >= self.max_iterations:
+        mp = self.map
+        z_map, t_map = self.warm_starts(obj)
+        if obj.w_e > 0.0:  # power of map points is not seeded: evaluate them for real
+            starts = np.vstack([obj.z_start[None], z_map])
+            t0, _ = mp.interpolate(obj.z_start[None])
+            thrust_est = np.concatenate([t0, t_map])
+        else:
+            obj.seed(z_map, t_map)  # the model's own values: no forward call needed
+            starts = np.vstack([obj.z_start[None], z_map])
+            thrust_est = np.concatenate([mp.interpolate(obj.z_start[None])[0], t_map])
+        _, grads = mp.interpolate(starts)
+        # Call 1: the start itself and the first Newton step of every start.
+        steps = np.array([self.newton_step(obj, z, t, g) for z, t, g in zip(starts, thrust_est, grads)])
+        loss, thrust, _, _, _ = obj.terms(np.vstack([starts, steps]))
+        n = len(starts)
+        loss_s, thrust_s = loss[:n], thrust[:n]
+        loss_y, thrust_y = loss[n:], thrust[n:]
+        best_all = np.concatenate([loss_s, loss_y])
+        pts_all = np.vstack([starts, steps])
+        j = int(np.argmin(best_all))
+        best_z, best_f = pts_all[j].copy(), float(best_all[j])
+        # Continue from the keep best first steps.
+        order = np.argsort(loss_y, kind="stable")[: self.keep]
+        prev_z, prev_t = starts[order], thrust_s[order]
+        cur_z, cur_t = steps[order], thrust_y[order]
+        n_iter = 1
+        while n_iter < self.max_iterations and len(cur_z) and not obj.exhausted:
+            live = np.abs(obj.target_w - cur_t) > self.tol_n
+            moved = np.any(np.abs(cur_z - prev_z) > 1e-12, axis=1)
+            live &= moved
+            if not live.any():
                 break
-            n_iter += 1
-            order = np.argsort(loss[:, 0], kind="stable")
-            if n_iter == 1:
-                order = order[: self.keep]
-            safe = np.where(steps != 0, steps, 1.0)
-            grads = np.where(steps != 0, (thrust[:, 1:] - thrust[:, :1]) / safe, 0.0)
+            prev_z, prev_t, cur_z, cur_t = prev_z[live], prev_t[live], cur_z[live], cur_t[live]
+            _, g_map = mp.interpolate(cur_z)
             nxt = []
-            for i in order:
-                if abs(obj.target_w - thrust[i, 0]) <= self.tol_n:
-                    continue
-                y = self.newton_step(obj, pts[i], thrust[i, 0], grads[i])
-                if not np.allclose(y, pts[i], atol=1e-9, rtol=0):
-                    nxt.append(y)
-            pts = np.asarray(nxt).reshape(-1, 4)
+            for z0, t0, z1, t1, g in zip(prev_z, prev_t, cur_z, cur_t, g_map):
+                s = z1 - z0
+                ss = float(s @ s)
+                if ss > 1e-18:  # secant correction: g . s = T(z1) - T(z0)
+                    g = g + ((t1 - t0) - g @ s) / ss * s
+                nxt.append(self.newton_step(obj, z1, t1, g))
+            nxt = np.asarray(nxt)
+            loss_n, thrust_n, _, _, _ = obj.terms(nxt)  # ONE call for every live start
+            n_iter += 1
+            k = int(np.argmin(loss_n))
+            if loss_n[k] < best_f:
+                best_f, best_z = float(loss_n[k]), nxt[k].copy()
+            prev_z, prev_t, cur_z, cur_t = cur_z, cur_t, nxt, thrust_n
         return best_z, n_iter
