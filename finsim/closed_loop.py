@@ -869,6 +869,9 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if args.workers < 1:
         raise ValueError(f"--workers = {args.workers}: must be >= 1")
+    import torch
+
+    torch.set_num_threads(1)  # a shared CPU makes multi-threaded small batches 5-20x slower
     t0 = time.perf_counter()
     summaries = run_grid(config, out, workers=args.workers)
     md = write_outputs(config, summaries, out)
