@@ -13,9 +13,10 @@ LSTM backends (``backend=``):
   the reference.
 * ``"lean"``: the same network as a hand-rolled recurrence in torch with
   preallocated buffers (see :class:`LeanLSTM`): the z-score is folded into the
-  weights, the 4 static kinematics (constant over the cycle) are projected once per
-  call, the two angle columns ride along in the recurrent matrix product, and the
-  gate order is permuted so one ``sigmoid_`` covers i, f and o. Equal to ``"torch"``
+  weights; the two angle columns, the 4 static kinematics (constant over the cycle)
+  and the bias ride along in the one recurrent matrix product per step (no separate
+  input projection or bias add); the gate order is permuted so one ``sigmoid_``
+  covers i, f and o; buffers are reused between calls of the same batch size. Equal to ``"torch"``
   within 1e-5 N (``tests/test_surrogate_infer.py``).
 * ``"onnx"``: onnxruntime on the exported network (optional extra ``onnx``); the
   fastest at small batches, where per-step overheads dominate the lean path.
@@ -123,9 +124,10 @@ class LeanLSTM:
         mu = torch.tensor(zscore.input_mean)
         sd = torch.tensor(zscore.input_std)
         w_in = w_ih / sd  # z-score folded in: W z(x) = (W / sd) x - (W / sd) mu
-        self.bias = (b - w_in @ mu).float().contiguous()  # (4H,)
-        self.w_static = w_in[:, :4].T.float().contiguous()  # (4, 4H)
-        self.w_aug = torch.cat([w_hh.T, w_in[:, 4:6].T], 0).float().contiguous()  # (H + 2, 4H)
+        bias = b - w_in @ mu  # (4H,)
+        # One matrix for everything: rows [W_hh^T; W_angles^T; W_static^T; bias], so that
+        # gates_t = [h_{t-1}, stroke_t, pitch_t, static, 1] @ w_aug needs no separate add.
+        self.w_aug = torch.cat([w_hh.T, w_in[:, 4:6].T, w_in[:, :4].T, bias[None, :]], 0).float().contiguous()
         w_head = module.head.weight.detach().double().reshape(-1)  # (H,)
         self.w_head = (w_head * zscore.target_std).float().contiguous()
         self.b_head = float(module.head.bias.detach().double() * zscore.target_std + zscore.target_mean)
@@ -136,7 +138,9 @@ class LeanLSTM:
         buf = self._buffers.get(n)
         if buf is None:
             hs = self.hidden
-            z = torch.zeros(HISTORY_SAMPLES + 1, n, hs + 2)  # (steps + 1, n, H + 2): [h_{t-1}, stroke_t, pitch_t]
+            # (steps + 1, n, H + 7): [h_{t-1}, stroke_t, pitch_t, 4 static kinematics, 1]
+            z = torch.zeros(HISTORY_SAMPLES + 1, n, hs + 7)
+            z[:, :, hs + 6] = 1.0
             gates = torch.empty(n, 4 * hs)
             c = torch.empty(n, hs)
             tc = torch.empty(n, hs)
@@ -154,13 +158,13 @@ class LeanLSTM:
         hs = self.hidden
         z, gates, c, tc, (sig, tnh, i, f, o, g), steps = self._get_buffers(n)
         with torch.inference_mode():
-            const = torch.addmm(self.bias, torch.from_numpy(static.astype(np.float32)), self.w_static)
             ang = np.stack([stroke, pitch], axis=-1).astype(np.float32).transpose(1, 0, 2)  # (50, n, 2)
-            z[:HISTORY_SAMPLES, :, hs:].copy_(torch.from_numpy(ang))
+            z[:HISTORY_SAMPLES, :, hs:hs + 2].copy_(torch.from_numpy(ang))
+            z[:HISTORY_SAMPLES, :, hs + 2:hs + 6].copy_(torch.from_numpy(static.astype(np.float32)))
             c.zero_()
             w = self.w_aug
             for zt, h_out in steps:
-                torch.addmm(const, zt, w, out=gates)
+                torch.mm(zt, w, out=gates)
                 sig.sigmoid_()
                 tnh.tanh_()
                 c.mul_(f).addcmul_(i, g)
@@ -229,13 +233,18 @@ class LSTMForwardModel(_FastFold, SymmetricForwardModel):
       backend: one of ``BACKENDS`` (see the module docstring).
       motor: the motor model that makes the input histories.
       info: the checkpoint's metadata (``data``, ``training``, ``metrics``), if any.
+      threads: torch CPU threads during a call (restored after), or None to leave
+        torch's setting alone. Default 1: the batches are small, and on the 2 shared
+        cores of the development machine torch's default of 2 threads made a batch-50
+        call 6x slower (453 against 78 us per gait, load average ~4).
 
     ``mean_thrust_n(gaits) -> (n,)`` N is the mean of the 50-sample history;
     ``thrust_history_n(gaits) -> (n, 50)`` N at phases ``j / 50``.
     """
 
     def __init__(self, module: LSTMThrust, zscore: ZScore, backend: str = "auto",
-                 motor: motor_mod.MotorModel = motor_mod.DEFAULT_MOTOR, info: dict | None = None):
+                 motor: motor_mod.MotorModel = motor_mod.DEFAULT_MOTOR, info: dict | None = None,
+                 threads: int | None = 1):
         if backend not in BACKENDS:
             raise ValueError(f"backend = {backend!r}: must be one of {BACKENDS}")
         if backend == "onnx" and not onnxruntime_available():
@@ -247,6 +256,9 @@ class LSTMForwardModel(_FastFold, SymmetricForwardModel):
         self.angles = MotorAngles50(motor)
         self.lean = LeanLSTM(self.module, zscore)
         self.raw = RawLSTM(self.module, zscore).eval()
+        if threads is not None and int(threads) < 1:
+            raise ValueError(f"threads = {threads!r}: must be an integer >= 1 or None")
+        self.threads = None if threads is None else int(threads)
         self._ort = None
         self._use_onnx_below = ONNX_BELOW if (backend == "auto" and onnxruntime_available()) else 0
 
@@ -256,7 +268,7 @@ class LSTMForwardModel(_FastFold, SymmetricForwardModel):
             import onnxruntime as ort
 
             so = ort.SessionOptions()
-            so.intra_op_num_threads = 1
+            so.intra_op_num_threads = self.threads or 0
             so.inter_op_num_threads = 1
             self._ort = ort.InferenceSession(onnx_bytes(self.raw), so, providers=["CPUExecutionProvider"])
         return self._ort
@@ -269,14 +281,26 @@ class LSTMForwardModel(_FastFold, SymmetricForwardModel):
         if backend == "auto":
             backend = "onnx" if len(gaits) < self._use_onnx_below else "lean"
         if backend == "lean":
-            return self.lean(gaits, stroke, pitch, mean_only)
+            prev = torch.get_num_threads()
+            if self.threads is not None and prev != self.threads:
+                torch.set_num_threads(self.threads)
+            try:
+                return self.lean(gaits, stroke, pitch, mean_only)
+            finally:
+                if self.threads is not None and prev != self.threads:
+                    torch.set_num_threads(prev)
         if backend == "onnx":
             ang = np.stack([stroke, pitch], axis=-1).astype(np.float32)
             out = self._session().run(None, {"static": gaits.astype(np.float32), "angles": ang})[0]
         else:
-            with torch.inference_mode():
-                out = self.raw(torch.from_numpy(gaits.astype(np.float32)),
-                               torch.from_numpy(np.stack([stroke, pitch], -1).astype(np.float32))).numpy()
+            prev = torch.get_num_threads()
+            torch.set_num_threads(self.threads or prev)
+            try:
+                with torch.inference_mode():
+                    out = self.raw(torch.from_numpy(gaits.astype(np.float32)),
+                                   torch.from_numpy(np.stack([stroke, pitch], -1).astype(np.float32))).numpy()
+            finally:
+                torch.set_num_threads(prev)
         out = out.astype(float)
         return out.mean(axis=1) if mean_only else out
 
@@ -288,7 +312,7 @@ class LSTMForwardModel(_FastFold, SymmetricForwardModel):
 
     def with_backend(self, backend: str) -> "LSTMForwardModel":
         """The same network with another backend (shares the weights)."""
-        return LSTMForwardModel(self.module, self.zscore, backend=backend, info=self.info)
+        return LSTMForwardModel(self.module, self.zscore, backend=backend, info=self.info, threads=self.threads)
 
 
 class DNNForwardModel(_FastFold, SymmetricForwardModel):
