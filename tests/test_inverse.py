@@ -280,3 +280,38 @@ def test_evaluated_points_are_cached_within_a_search():
     r = s.search(1.0, np.array([20.0, 20.0, 1.0, 0.0]), 0.95, 0.05)
     assert sum(model.batches) == r.n_evals
     assert r.n_evals < 8 * r.n_iterations + 4 * r.n_calls  # far fewer than without the cache
+
+
+class LinearModel:
+    """T = c . (s, p, f, o) on the positive half (mirror for the negative half)."""
+
+    C = np.array([0.01, 0.008, 0.3, 0.5])
+
+    def mean_thrust_n(self, gaits):
+        g = gait_mod.check_gaits(gaits, attainable=True)
+        pos, sign = gait_mod.fold(g)
+        return sign * (pos @ self.C)
+
+
+def test_map_interpolation_is_exact_for_a_linear_surface_away_from_the_lines():
+    mp = make_searcher("map", LinearModel()).map
+    rng = np.random.default_rng(0)
+    # region whose grid cells and difference neighbours are all attainable
+    z = rng.uniform([1.0, 1.0, 6.2, -2.5], [9.0, 7.0, 8.0, 5.0], size=(200, 4))
+    thrust, grad = mp.interpolate(z)
+    np.testing.assert_allclose(thrust, gait_mod.from_normalised(z) @ LinearModel.C, atol=1e-12)
+    np.testing.assert_allclose(grad, np.broadcast_to(LinearModel.C * gait_mod.STEP_SIZES, grad.shape),
+                               atol=1e-12)
+
+
+def test_map_on_a_linear_surface_lands_on_the_nearest_level_set_point():
+    # For a linear T and w_t |g| > w_k the optimum is the point of the level set nearest
+    # the current gait: z_c + (T* - T(z_c)) g / |g|^2 (closed form, inside the domain).
+    s = make_searcher("map", LinearModel())
+    cur = np.array([20.0, 15.0, 0.9, 0.0])
+    g = LinearModel.C * gait_mod.STEP_SIZES  # N per step
+    target = float(cur @ LinearModel.C) + 0.1
+    expect = gait_mod.from_normalised(gait_mod.to_normalised(cur)[0] + 0.1 * g / (g @ g))
+    r = s.search(target, cur, 0.95, 0.05)
+    np.testing.assert_allclose(r.gait, expect, atol=1e-9)
+    assert r.thrust_loss_n < 1e-12

@@ -117,23 +117,22 @@ class ThrustMap:
         self._lo = np.array([a[0] for a in self.axes])
         self._h = np.array([a[1] - a[0] for a in self.axes])
         self._n = np.array(shape)
+        # (nodes, 5): thrust and gradient per node, gathered together by interpolate()
+        self._values = np.concatenate([self.grid_thrust_n[..., None], self.grid_grad],
+                                      axis=-1).reshape(-1, 5)
+        self._bits = np.array([[(c >> b) & 1 for b in range(4)] for c in range(16)])  # (16, 4)
+        self._strides = np.array([int(np.prod(shape[a + 1:])) for a in range(4)])
 
     def interpolate(self, z) -> tuple[np.ndarray, np.ndarray]:
         """Multilinear interpolation at normalised points ``(k, 4)``: thrust ``(k,)``, grad ``(k, 4)``."""
         z = np.atleast_2d(np.asarray(z, dtype=float))
         u = (z - self._lo) / self._h
-        i0 = np.clip(np.floor(u).astype(int), 0, self._n - 2)
+        i0 = np.clip(np.floor(u).astype(int), 0, self._n - 2)  # (k, 4)
         t = np.clip(u - i0, 0.0, 1.0)
-        thrust = np.zeros(len(z))
-        grad = np.zeros((len(z), 4))
-        for corner in range(16):
-            bits = np.array([(corner >> b) & 1 for b in range(4)])
-            idx = i0 + bits
-            w = np.prod(np.where(bits == 1, t, 1.0 - t), axis=1)
-            ii = tuple(idx[:, a] for a in range(4))
-            thrust += w * self.grid_thrust_n[ii]
-            grad += w[:, None] * self.grid_grad[ii]
-        return thrust, grad
+        flat = (i0[:, None, :] + self._bits[None]) @ self._strides  # (k, 16)
+        w = np.prod(np.where(self._bits[None] == 1, t[:, None, :], 1.0 - t[:, None, :]), axis=2)
+        v = np.einsum("kc,kcj->kj", w, self._values[flat])  # (k, 5)
+        return v[:, 0], v[:, 1:]
 
 
 def thrust_map(forward_model, spacing_steps: float = 1.0) -> ThrustMap:
@@ -183,7 +182,11 @@ class ThrustMapSearcher(Searcher):
             approx = approx + obj.w_e * obj.efficiency_loss(mp.thrust_n, mp.power_w)
         min_sep = 2.0 * self.map_spacing_steps
         chosen: list[int] = []
-        for i in np.argsort(approx, kind="stable"):
+        # the best few hundred by the map's loss, in order (argpartition, not a full sort)
+        top = min(len(approx), 256)
+        cand = np.argpartition(approx, top - 1)[:top]
+        cand = cand[np.argsort(approx[cand], kind="stable")]
+        for i in cand:
             if len(chosen) >= self.n_starts:
                 break
             if all(np.linalg.norm(mp.z[i] - mp.z[c]) >= min_sep for c in chosen):
