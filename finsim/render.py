@@ -285,12 +285,12 @@ class SceneRenderer:
       width, height: frame size, px (even, >= 16).
       camera: one of :data:`CAMERAS`: ``side`` (the scene's camera tracking the hull
         from starboard), ``top`` (fixed, over the course), ``chase`` (a
-        free camera 2 m behind, above and to starboard of the hull, looking at it
+        free camera 1.5 m behind, above and to starboard of the hull, looking at it
         and ahead along the course).
-      shadow_size: shadow map size, px (the scene asks 2048; 1024 is half the cost).
+      shadow_size: shadow map size, px (the scene asks 2048; smaller is cheaper).
     """
 
-    def __init__(self, width: int = 640, height: int = 360, camera: str = "side",
+    def __init__(self, width: int = 640, height: int = 360, camera: str = "chase",
                  shadow_size: int = 1024, scene_path: str | os.PathLike | None = None):
         check_size(width, height)
         if camera not in CAMERAS:
@@ -324,7 +324,7 @@ class SceneRenderer:
             cam = mujoco.MjvCamera()
             cam.type = mujoco.mjtCamera.mjCAMERA_TRACKING
             cam.trackbodyid = self.model.body("hull").id
-            cam.distance, cam.azimuth, cam.elevation = 2.0, 25.0, -20.0
+            cam.distance, cam.azimuth, cam.elevation = 1.5, 35.0, -25.0
             self._camera: Any = cam
         else:
             self._camera = camera
@@ -486,9 +486,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fps", type=float, default=25.0, help="frames per second of the video, 1/s")
     parser.add_argument("--width", type=int, default=640, help="frame width, px (even)")
     parser.add_argument("--height", type=int, default=360, help="frame height, px (even)")
-    parser.add_argument("--camera", choices=CAMERAS, default="side",
-                        help="side: tracks the hull from the side; top: fixed, over the "
-                             "course; chase: behind and above the hull")
+    parser.add_argument("--camera", choices=CAMERAS, default="chase",
+                        help="chase: behind, above and to starboard of the hull, looking ahead; "
+                             "side: tracks the hull from starboard; top: fixed, over the course")
     parser.add_argument("--gl", choices=GL_BACKENDS, default=None,
                         help="OpenGL backend (sets MUJOCO_GL); default: $MUJOCO_GL, else glfw "
                              "with a display, else osmesa")

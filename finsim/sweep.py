@@ -617,7 +617,7 @@ def plot_heatmap(rows, x: str, y: str, path: Path) -> None:
                 ax.text(j, i, f"{grid[i, j]:.3g}", ha="center", va="center", fontsize=8,
                         color="white" if grid[i, j] > mid else "black")
     fig.colorbar(im, ax=ax, label=f"mean {LOSS_KEY}")
-    ax.set_title(f"{LOSS_KEY} over {x} x {y}, mean over the other parameters", fontsize=9)
+    ax.set_title(f"{LOSS_KEY} over {x} x {y}\n(mean over the other parameters)", fontsize=9)
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
