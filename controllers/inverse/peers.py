@@ -4,7 +4,7 @@ Step of the data flow: thrust request -> **inverse model** -> next gait.
 
 They minimise the same :class:`~controllers.inverse.loss.Objective` in the normalised
 positive half, from the projected current gait, under the same evaluation budget
-``max_evals`` (default 200 distinct gaits, about GPS's worst case on the synthetic
+``max_evals`` (default 200 distinct gaits, above GPS's worst case on the synthetic
 benchmark). They are generic optimisers without a domain of this shape, so finsim
 evaluates the loss at the projection ``P(z)`` of their point and adds the penalty
 ``penalty * ||z - P(z)||`` (default 1 per step outside), which draws them back; the
