@@ -2,7 +2,9 @@
 
 Runs every backend (plain torch ``nn.LSTM``, the lean recurrence, onnxruntime, and
 ``auto``) at batch sizes 1, 8, 50 and 500 on one core (``torch.set_num_threads(1)``,
-onnxruntime with one intra-op thread) and reports medians over repeated calls. The
+onnxruntime with one intra-op thread) and reports medians over repeated calls, with
+the minimum in brackets (on a shared machine the minimum is the cost without
+contention). The
 time is the whole ``mean_thrust_n`` call: validation, symmetry fold, motor histories
 and network. Budget (issue 3): <= 40 us per gait at batch 50, <= 150 us at batch 1.
 
@@ -36,7 +38,8 @@ SECTION = "## Forward models (LSTM inference)"
 DOC = Path(__file__).resolve().parents[1] / "docs" / "benchmarks.md"
 
 
-def median_us_per_gait(fn, gaits, min_time_s: float = 0.6, min_reps: int = 15) -> float:
+def median_us_per_gait(fn, gaits, min_time_s: float = 0.6, min_reps: int = 15) -> tuple[float, float]:
+    """``(median, min)`` us per gait of ``fn(gaits)``; the min shows the cost without contention."""
     fn(gaits)  # warm up (buffers, onnx session)
     times = []
     start = time.perf_counter()
@@ -44,7 +47,7 @@ def median_us_per_gait(fn, gaits, min_time_s: float = 0.6, min_reps: int = 15) -
         t0 = time.perf_counter()
         fn(gaits)
         times.append(time.perf_counter() - t0)
-    return float(np.median(times)) * 1e6 / len(gaits)
+    return float(np.median(times)) * 1e6 / len(gaits), float(np.min(times)) * 1e6 / len(gaits)
 
 
 def main() -> int:
@@ -55,6 +58,7 @@ def main() -> int:
     torch.set_num_threads(1)
     rng = np.random.default_rng(args.seed)
     model = load(DEFAULT_LSTM, kind="lstm", backend="torch")
+    load_start = os.getloadavg()[0]
     backends = ["torch", "lean"] + (["onnx"] if onnxruntime_available() else []) + ["auto"]
     rows = {}
     for n in BATCHES:
@@ -70,10 +74,37 @@ def main() -> int:
              "|---|" + "---:|" * len(BATCHES)]
     for b in names:
         label = f"`mean_thrust_n`, backend `{b}`" if b in backends else b
-        lines.append(f"| {label} | " + " | ".join(f"{rows[(b, n)]:.1f}" for n in BATCHES) + " |")
+        lines.append(f"| {label} | " + " | ".join(f"{rows[(b, n)][0]:.1f} ({rows[(b, n)][1]:.1f})"
+                                                 for n in BATCHES) + " |")
+    # the lean recurrence's per-step parts at batch 50, as a cost per gait (x 50 steps / 50 gaits)
+    lean = model.lean
+    n = 50
+    z = torch.randn(n, lean.w_aug.shape[0])
+    gates = torch.empty(n, lean.w_aug.shape[1])
+    hs = lean.hidden
+    c, tc, hout = torch.zeros(n, hs), torch.empty(n, hs), torch.empty(n, hs + 7)[:, :hs]
+
+    def matmul(_):
+        torch.mm(z, lean.w_aug, out=gates)
+
+    def cell(_):
+        gates[:, :3 * hs].sigmoid_()
+        gates[:, 3 * hs:].tanh_()
+        c.mul_(gates[:, hs:2 * hs]).addcmul_(gates[:, :hs], gates[:, 3 * hs:])
+        torch.tanh(c, out=tc)
+        torch.mul(gates[:, 2 * hs:3 * hs], tc, out=hout)
+
+    with torch.inference_mode():
+        parts = {name: median_us_per_gait(f, np.zeros((1, 4)), min_time_s=0.3) for name, f in
+                 (("lean step: matrix product", matmul), ("lean step: gates and cell update", cell))}
+    lines.append("")
+    lines.append("| lean recurrence at batch 50, per gait (= one step's cost) | median (min) |")
+    lines.append("|---|---:|")
+    for name, (med, mn) in parts.items():
+        lines.append(f"| {name} | {med:.1f} ({mn:.1f}) |")
     table = "\n".join(lines)
     env = (f"{platform.processor() or platform.machine()}, torch {torch.__version__}, 1 thread; "
-           f"medians of repeated calls, us per gait")
+           f"median (min) of repeated calls, us per gait; load average {load_start:.1f} on 2 cores at the start")
     print(env)
     print(table)
     if args.write:

@@ -37,6 +37,10 @@ def test_motor_angles_equal_the_motor_model():
     h = DEFAULT_MOTOR.histories(g, samples_per_cycle=50)
     np.testing.assert_allclose(s, h.stroke_deg, atol=1e-9)
     np.testing.assert_allclose(p, h.pitch_deg, atol=1e-9)
+    for i in range(0, len(g), 7):  # the single-gait path
+        s1, p1 = infer.MotorAngles50()(g[i:i + 1])
+        np.testing.assert_allclose(s1, h.stroke_deg[i:i + 1], atol=1e-9)
+        np.testing.assert_allclose(p1, h.pitch_deg[i:i + 1], atol=1e-9)
 
 
 @pytest.mark.parametrize("n", [1, 7, 50])

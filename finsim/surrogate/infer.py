@@ -94,6 +94,8 @@ class MotorAngles50:
     def __call__(self, gaits: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(stroke_deg, pitch_deg)``, each ``(n, 50)``, for positive-half gaits ``(n, 4)``."""
         g = gaits
+        if len(g) == 1:
+            return self._one(g[0])
         stroke = self._bilinear(self._s50, *self._corners(g[:, 0], g[:, 2]))
         rows = self._bilinear(self._p, *self._corners(g[:, 1], g[:, 2]))  # (n, TABLE_PHASES)
         n_ph = motor_mod.TABLE_PHASES
@@ -103,6 +105,28 @@ class MotorAngles50:
         pitch = (np.take_along_axis(rows, k0, 1) * (1 - wp)
                  + np.take_along_axis(rows, (k0 + 1) % n_ph, 1) * wp)
         return stroke, pitch
+
+    def _one(self, row):
+        """One gait with scalar index arithmetic (the batch-1 hot path: fewer array ops)."""
+        stroke_amp, pitch_amp, ff, offset = (float(v) for v in row)
+        step_a, step_f = motor_mod.TABLE_AMP_STEP_DEG, motor_mod.TABLE_FREQ_STEP_HZ
+        jf = min(max((ff - self._f0) / step_f, 0.0), self._nf - 1 - 1e-9)
+        j0 = int(jf)
+        wf = jf - j0
+        out = []
+        for amp, table in ((stroke_amp, self._s50), (pitch_amp, self._p)):
+            ia = min(max((amp - self._amp0) / step_a, 0.0), self._na - 1 - 1e-9)
+            i0 = int(ia)
+            wa = ia - i0
+            out.append((1 - wa) * ((1 - wf) * table[i0, j0] + wf * table[i0, j0 + 1])
+                       + wa * ((1 - wf) * table[i0 + 1, j0] + wf * table[i0 + 1, j0 + 1]))
+        stroke, rows = out
+        n_ph = motor_mod.TABLE_PHASES
+        p = ((self._phase + offset) % 1.0) * n_ph
+        k0 = p.astype(int) % n_ph
+        wp = p - np.floor(p)
+        pitch = rows[k0] * (1 - wp) + rows[(k0 + 1) % n_ph] * wp
+        return stroke[None, :], pitch[None, :]
 
 
 class LeanLSTM:
