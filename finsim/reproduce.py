@@ -37,8 +37,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="closed-loop plant")
     parser.add_argument("--searchers", default=None,
                         help="comma-separated searchers for the closed loop and the synthetic "
-                             "benchmark (default: the closed loop's mc,hjps,gps,map; the "
-                             "synthetic benchmark's own list, with the peers)")
+                             "benchmark (default mc,hjps,gps,map; the peers run in "
+                             "`finsim synthetic`)")
     parser.add_argument("--targets", type=int, default=None, help="closed-loop targets (paper: 100)")
     parser.add_argument("--cycles-per-target", type=int, default=None,
                         help="closed-loop flapping cycles per target (paper: 15)")
@@ -130,22 +130,22 @@ def run(args: argparse.Namespace) -> int:
     _write(out / "forward_models.md", sections[-1])
     timings["forward-model table"] = time.perf_counter() - t0
 
-    # 3. Synthetic benchmark (its own subcommand, with its own parser's defaults).
-    from finsim import synthetic
+    # 3. Synthetic benchmark: `finsim synthetic` in a child process, alongside the
+    # closed loop (the two together keep both cores busy).
+    import subprocess
+    import sys
 
-    t0 = time.perf_counter()
-    p = argparse.ArgumentParser()
-    synthetic.add_arguments(p)
-    syn_argv = ["--out", str(out / "synthetic"), "--seed", str(seed),
-                "--n-requests", str(n_requests)]
-    if args.searchers or args.quick:
-        syn_argv += ["--searchers", ",".join(searchers)]
+    t_syn = time.perf_counter()
+    syn_argv = [sys.executable, "-m", "finsim.cli", "synthetic", "--out", str(out / "synthetic"),
+                "--seed", str(seed), "--n-requests", str(n_requests),
+                # The paper's searchers and finsim's own; the SciPy/pymoo peers are left
+                # to `finsim synthetic` (they take most of its run time; docs/results.md).
+                "--searchers", ",".join(searchers)]
     if args.quick:
         syn_argv += ["--weights", "1.0"]
-    synthetic.run(p.parse_args(syn_argv))
-    syn_text = _csv_markdown(out / "synthetic" / "summary.csv")
-    sections.append("## Synthetic benchmark (paper Figure 3)\n\n" + syn_text + "\n")
-    timings["synthetic benchmark"] = time.perf_counter() - t0
+    syn_log = open(out / "synthetic.log", "w")
+    syn_proc = subprocess.Popen(syn_argv, stdout=syn_log, stderr=subprocess.STDOUT,
+                                env={**os.environ, "FINSIM_NO_PROGRESS": "1"})
 
     # 4. Closed loop.
     t0 = time.perf_counter()
@@ -161,6 +161,14 @@ def run(args: argparse.Namespace) -> int:
                     + f"\nWhole closed loop on {args.workers} worker(s): {steps:,} physics steps, "
                       f"{sim:,.0f} s simulated in {wall_cl:.1f} s wall: "
                       f"{steps / wall_cl:,.0f} physics steps/s, real-time factor {sim / wall_cl:.1f}.\n")
+
+    syn_code = syn_proc.wait()
+    syn_log.close()
+    timings["synthetic benchmark (concurrent with the closed loop)"] = time.perf_counter() - t_syn
+    if syn_code != 0:
+        raise ValueError(f"finsim synthetic failed (exit {syn_code}); see {out / 'synthetic.log'}")
+    sections.insert(-1, "## Synthetic benchmark (paper Figure 3)\n\n"
+                    + _csv_markdown(out / "synthetic" / "summary.csv") + "\n")
 
     total = time.perf_counter() - t_all
     timing_md = "\n".join(["## Run time", "", "| part | wall time (s) |", "|---|---|"]
