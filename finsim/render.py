@@ -206,7 +206,9 @@ def record_run(config, searcher: str, w_t: float, seconds: float, forward_model=
     if not (isinstance(seconds, (int, float)) and math.isfinite(seconds) and seconds > 0):
         raise ValueError(f"--seconds = {seconds!r}: must be a finite number > 0 (s)")
     if forward_model is None:
-        forward_model = closed_loop._default_forward_model()
+        from finsim import surrogate
+
+        forward_model = surrogate.load_default()
     sensor_rng = np.random.default_rng(np.random.SeedSequence(config.seed).spawn(3)[1])
     plant = _RecordingPlant(closed_loop.make_plant(config, forward_model, sensor_rng))
     rows = []

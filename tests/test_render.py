@@ -238,3 +238,24 @@ def test_reverse_gait_runs_the_folded_gait_with_pitch_negated():
     for a, b in zip(render.frame_states(fwd, times), render.frame_states(rev, times)):
         assert b.fin_angles_rad[0] == a.fin_angles_rad[0]
         assert b.fin_angles_rad[1] == -a.fin_angles_rad[1]
+
+
+def test_recording_of_the_mujoco_plant_matches_the_closed_loop_rows():
+    """record_run on the MuJoCo surrogate plant: boundaries are the rows' states."""
+    from finsim import closed_loop, surrogate
+
+    pytest.importorskip("dm_control", reason="dm_control is not installed")
+    config = closed_loop.ClosedLoopConfig(n_targets=1, cycles_per_target=2, seed=4,
+                                          searchers=("gps",), weights=(0.95,))
+    model = surrogate.load_default()
+    rec = render.record_run(config, "gps", 0.95, seconds=1e3, forward_model=model,
+                            show_progress=False)
+    rows = list(closed_loop.iter_closed_loop(config, "gps", 0.95, forward_model=model))
+    assert len(rec.gaits) == len(rows) == 2
+    np.testing.assert_array_equal(rec.boundary_time_s[:-1], [r["time_s"] for r in rows])
+    np.testing.assert_array_equal(rec.boundary_position_m[:-1], [r["position_m"] for r in rows])
+    np.testing.assert_array_equal(rec.gaits[:, 0], [r["stroke_amp_deg"] for r in rows])
+    np.testing.assert_array_equal(rec.thrust_applied_n, [r["thrust_applied_n"] for r in rows])
+    # the Hermite replay passes through the recorded states
+    np.testing.assert_allclose(rec.hull_position_m(rec.boundary_time_s[:-1]),
+                               rec.boundary_position_m[:-1], atol=1e-12)
