@@ -35,6 +35,21 @@ from finsim.surrogate.infer import MotorAngles50, onnxruntime_available  # noqa:
 
 BATCHES = (1, 8, 50, 500)
 SECTION = "## Forward models (LSTM inference)"
+READING = """Reading. Per gait and step the recurrence is one (batch x 107) @ (107 x 400) float32
+product plus the gate nonlinearities and the cell update; at batch 50 the product alone
+costs about 26 us per gait (50 steps x 26 us / 50 gaits, ~150 GFLOP/s on one core, which
+is MKL's best here: numpy/OpenBLAS, `F.linear`, a transposed layout and K = 128 padding
+were all slower) and the elementwise part about as much again. The lean path removes the
+per-call overheads (input projection, bias add, z-scoring, `nn.LSTM` dispatch, the
+motor model's rates and accelerations: motor angles cost ~4 us per gait at batch 50
+against ~23 us for `MotorModel.histories`), but the 40 us per gait at batch 50 would need
+a fused cell kernel (one compiled loop for the gates and the cell update). `torch.compile`
+was tried: 48 s to compile and a slower step (61 us) from per-call dispatch; numba or a C
+extension would add a build dependency, so they are not used. At batch 1 the cost is per-step
+overhead, not arithmetic, and onnxruntime's fused LSTM kernel wins, so `auto` uses it
+below batch 16. Figures measured on the shared 2-core machine while other jobs ran
+(load average in the header line) are inflated; the minimum in brackets is the better
+guide to the cost on an idle core."""
 DOC = Path(__file__).resolve().parents[1] / "docs" / "benchmarks.md"
 
 
@@ -111,7 +126,7 @@ def main() -> int:
         body = (f"{SECTION}\n\n`python scripts/benchmark_forward.py --write` ({env}). Whole "
                 "`mean_thrust_n` call: validation, symmetry fold, motor histories, network. "
                 "Budget: <= 40 us/gait at batch 50, <= 150 us at batch 1. The motor rows are "
-                "the input-history part alone.\n\n" + table + "\n")
+                "the input-history part alone.\n\n" + table + "\n\n" + READING + "\n")
         text = DOC.read_text() if DOC.exists() else "# Benchmarks\n"
         if SECTION in text:
             head, rest = text.split(SECTION, 1)

@@ -10,16 +10,18 @@ sampled at phases ``j / 50``.
 Choices (the paper is silent; see ``docs/surrogate.md``):
   * LSTM input histories (``inputs``):
 
-    - ``"motor"`` (default): the stroke and pitch histories come from the motor model
-      (:data:`finsim.motor.DEFAULT_MOTOR`), as in the paper ("the input stroke and
-      pitch time histories for LSTM training and evaluation were generated based on
-      the motor dynamics", Forward Model Performance). Training then sees exactly the
-      inputs the model gets at inference. The target is the cycle-mean thrust history
-      of the gait (one sample per gait): with identical inputs for the 5 cycles this
-      has the same expected squared-error gradient as 5 per-cycle samples and costs a
-      fifth.
-    - ``"tank"``: the tank's measured (noisy) angle histories, each cycle one sample
-      with its own thrust history.
+    - ``"tank"`` (default): the tank's measured (noisy) angle histories, each cycle one
+      sample with its own thrust history (5 samples per gait).
+    - ``"motor"``: the motor model's histories (:data:`finsim.motor.DEFAULT_MOTOR`),
+      as the paper did ("the input stroke and pitch time histories for LSTM training
+      and evaluation were generated based on the motor dynamics"), with the
+      cycle-mean thrust history as the target (one sample per gait; with identical
+      inputs for the 5 cycles this has the same expected gradient as 5 samples).
+
+    At inference the histories always come from the motor model. On the default
+    virtual tank (seed 0, same settings otherwise) ``"tank"`` interpolated better:
+    holdout error 0.0247 N against 0.0308 N for ``"motor"`` (``docs/surrogate.md``);
+    the measurement noise acts as input augmentation and there are 5x more steps.
   * z-scores use the training gaits only; a feature with zero spread (possible in a
     tiny test set) keeps a standard deviation of 1 so the transform stays defined.
   * targets are z-scored as well (one scale for both models' learning rates).
@@ -183,7 +185,7 @@ def motor_angles_deg(gaits, motor: MotorModel = DEFAULT_MOTOR) -> tuple[np.ndarr
     return h.stroke_deg, h.pitch_deg
 
 
-def lstm_dataset(tank, index=None, inputs: str = "motor",
+def lstm_dataset(tank, index=None, inputs: str = "tank",
                  motor: MotorModel = DEFAULT_MOTOR) -> tuple[np.ndarray, np.ndarray]:
     """Raw LSTM samples of the gaits ``index`` (default all).
 

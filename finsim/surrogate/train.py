@@ -45,7 +45,7 @@ class TrainConfig:
     lr_final_fraction: float = 0.01  # final learning rate / initial learning rate
     batch_size: int = 16  # samples per Adam step
     mean_weight: float = 10.0  # LSTM: weight of the cycle-mean error in the loss
-    inputs: str = "motor"  # LSTM input histories: "motor" (model) or "tank" (measured)
+    inputs: str = "tank"  # LSTM input histories: "tank" (measured, per cycle) or "motor" (model)
     holdout: bool = False  # leave out the paper's holdout gaits
     threads: int = 1  # torch CPU threads while training (2 threads on 2 shared cores ran 30x slower)
 
@@ -186,8 +186,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--lr", type=float, default=3e-3, help="initial Adam learning rate")
     parser.add_argument("--batch-size", type=int, default=16, help="samples per step")
     parser.add_argument("--mean-weight", type=float, default=10.0, help="LSTM: weight of the cycle-mean error")
-    parser.add_argument("--inputs", choices=data_mod.INPUT_SOURCES, default="motor",
-                        help="LSTM input histories: motor model (as the paper) or the tank's measured angles")
+    parser.add_argument("--inputs", choices=data_mod.INPUT_SOURCES, default="tank",
+                        help="LSTM input histories: the tank's measured angles, one sample per cycle, or the motor model's")
     parser.add_argument("--holdout", action="store_true", help="train without the paper's holdout gaits")
     parser.add_argument("--out", default=None,
                         help="checkpoint path (default finsim/checkpoints/<kind>_default.pt or _holdout.pt)")
