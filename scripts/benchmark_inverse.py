@@ -9,15 +9,15 @@ Requests: the first ``--per-set`` requests of each of the 10 synthetic data sets
 ``finsim synthetic`` (seed 0), for w_t in {0.9, 0.95, 1.0}, each searcher chaining its
 own answers as the next current gait (as onboard). Every call is timed ``--repeats``
 times on the same inputs (deterministic: same rng seed) and the call's time is the
-median of its repeats, which filters scheduler noise from other processes on the
-machine; the table gives the median and the worst of those per-call times, and the
-mean / max forward calls and evaluated gaits per search. One torch thread.
+minimum of its repeats (as ``timeit`` does: the machine is shared, and other processes
+only ever add time); the table gives the median and the worst over calls of those
+per-call times, and the mean / max forward calls and evaluated gaits per search (the
+load-independent cost). One torch thread.
 """
 
 from __future__ import annotations
 
 import argparse
-import statistics
 import time
 
 import numpy as np
@@ -31,7 +31,7 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--model", default="lstm", help="lstm | dnn | analytic | checkpoint PATH")
     p.add_argument("--per-set", type=int, default=20, help="requests per data set")
-    p.add_argument("--repeats", type=int, default=3, help="timings per call (median taken)")
+    p.add_argument("--repeats", type=int, default=5, help="timings per call (minimum taken)")
     p.add_argument("--searchers", default=",".join(SEARCHERS), help="comma-separated names")
     args = p.parse_args(argv)
     if args.model != "analytic":
@@ -59,7 +59,7 @@ def main(argv=None) -> int:
                         t1 = time.perf_counter()
                         r = s.search(float(target), cur, wt, 1 - wt, rng=rng)
                         ts.append(time.perf_counter() - t1)
-                    times.append(1e3 * statistics.median(ts))
+                    times.append(1e3 * min(ts))
                     calls.append(r.n_calls)
                     evals.append(r.n_evals)
                     cur = r.gait
