@@ -39,6 +39,16 @@ def red_pixels(img: np.ndarray) -> int:
 
 
 # ------------------------------------------------------------------ GL backend
+@pytest.fixture(autouse=True)
+def restore_gl_env(monkeypatch):
+    """select_backend writes MUJOCO_GL/PYOPENGL_PLATFORM: restore them after each test."""
+    for var in ("MUJOCO_GL", "PYOPENGL_PLATFORM"):
+        if var in os.environ:
+            monkeypatch.setenv(var, os.environ[var])
+        else:
+            monkeypatch.delenv(var, raising=False)
+
+
 def test_missing_osmesa_names_the_package(monkeypatch):
     monkeypatch.setattr(ctypes.util, "find_library", lambda name: None)
     monkeypatch.setenv("MUJOCO_GL", "osmesa")
@@ -240,22 +250,41 @@ def test_reverse_gait_runs_the_folded_gait_with_pitch_negated():
         assert b.fin_angles_rad[1] == -a.fin_angles_rad[1]
 
 
-def test_recording_of_the_mujoco_plant_matches_the_closed_loop_rows():
-    """record_run on the MuJoCo surrogate plant: boundaries are the rows' states."""
-    from finsim import closed_loop, surrogate
+@needs_gl
+def test_recording_of_the_mujoco_plant_matches_the_closed_loop_rows(tmp_path):
+    """record_run on the MuJoCo surrogate plant: boundaries are the rows' states.
 
+    In a subprocess: finsim.env imports dm_control, which sets up its GL platform at
+    import, as finsim render does after select_backend.
+    """
     pytest.importorskip("dm_control", reason="dm_control is not installed")
-    config = closed_loop.ClosedLoopConfig(n_targets=1, cycles_per_target=2, seed=4,
-                                          searchers=("gps",), weights=(0.95,))
-    model = surrogate.load_default()
-    rec = render.record_run(config, "gps", 0.95, seconds=1e3, forward_model=model,
-                            show_progress=False)
-    rows = list(closed_loop.iter_closed_loop(config, "gps", 0.95, forward_model=model))
-    assert len(rec.gaits) == len(rows) == 2
-    np.testing.assert_array_equal(rec.boundary_time_s[:-1], [r["time_s"] for r in rows])
-    np.testing.assert_array_equal(rec.boundary_position_m[:-1], [r["position_m"] for r in rows])
-    np.testing.assert_array_equal(rec.gaits[:, 0], [r["stroke_amp_deg"] for r in rows])
-    np.testing.assert_array_equal(rec.thrust_applied_n, [r["thrust_applied_n"] for r in rows])
+    out = tmp_path / "rec.npz"
+    proc = run_py(f"""
+        import numpy as np
+        from finsim import render
+        render.select_backend({GL!r})
+        from finsim import closed_loop, surrogate
+        config = closed_loop.ClosedLoopConfig(n_targets=1, cycles_per_target=2, seed=4,
+                                              searchers=("gps",), weights=(0.95,))
+        model = surrogate.load_default()
+        rec = render.record_run(config, "gps", 0.95, seconds=1e3, forward_model=model,
+                                show_progress=False)
+        rows = list(closed_loop.iter_closed_loop(config, "gps", 0.95, forward_model=model))
+        np.savez({str(out)!r}, t=rec.boundary_time_s, x=rec.boundary_position_m,
+                 v=rec.boundary_velocity_m_s, gaits=rec.gaits, applied=rec.thrust_applied_n,
+                 row_t=[r["time_s"] for r in rows], row_x=[r["position_m"] for r in rows],
+                 row_s=[r["stroke_amp_deg"] for r in rows],
+                 row_applied=[r["thrust_applied_n"] for r in rows])
+    """)
+    assert proc.returncode == 0, proc.stderr
+    with np.load(out, allow_pickle=False) as f:
+        d = {k: f[k] for k in f.files}
+    assert len(d["gaits"]) == len(d["row_t"]) == 2
+    np.testing.assert_array_equal(d["t"][:-1], d["row_t"])
+    np.testing.assert_array_equal(d["x"][:-1], d["row_x"])
+    np.testing.assert_array_equal(d["gaits"][:, 0], d["row_s"])
+    np.testing.assert_array_equal(d["applied"], d["row_applied"])
+    rec = render.Recording(d["t"], d["x"], d["v"], d["gaits"], np.zeros(2), np.zeros(2),
+                           d["applied"], (0.0, 10.0))
     # the Hermite replay passes through the recorded states
-    np.testing.assert_allclose(rec.hull_position_m(rec.boundary_time_s[:-1]),
-                               rec.boundary_position_m[:-1], atol=1e-12)
+    np.testing.assert_allclose(rec.hull_position_m(d["t"][:-1]), d["x"][:-1], atol=1e-12)
