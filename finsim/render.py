@@ -36,7 +36,8 @@ imports nothing MuJoCo-related at import time; :func:`select_backend` checks the
 library and sets both variables before the first import (and refuses if MuJoCo is
 already loaded with another backend). Default: ``MUJOCO_GL`` if set, else ``glfw``
 when a display is present, else ``osmesa`` (Debian's ``libosmesa6``; software, works
-everywhere). ``egl`` is faster where an EGL driver works (Mesa's works here too).
+everywhere). ``egl`` uses a GPU where there is one (Mesa's software EGL also works;
+it is not reliably faster than OSMesa, docs/benchmarks.md).
 """
 
 from __future__ import annotations
