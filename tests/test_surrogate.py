@@ -119,6 +119,22 @@ def test_tank_hash_is_stable_and_sensitive(tank):
     assert data_mod.tank_hash(other) != h
 
 
+def test_tank_hash_ignores_fields_the_models_do_not_use(tank):
+    import dataclasses
+
+    @dataclasses.dataclass
+    class WithPower:
+        gaits: np.ndarray
+        stroke_deg: np.ndarray
+        pitch_deg: np.ndarray
+        thrust_n: np.ndarray
+        power_w: np.ndarray
+
+    a = WithPower(tank.gaits, tank.stroke_deg, tank.pitch_deg, tank.thrust_n, np.zeros_like(tank.thrust_n))
+    b = dataclasses.replace(a, power_w=np.ones_like(tank.thrust_n))
+    assert data_mod.tank_hash(a) == data_mod.tank_hash(b) == data_mod.tank_hash(tank)
+
+
 def test_lstm_dataset_layouts(tank):
     x, y = data_mod.lstm_dataset(tank, inputs="motor")
     assert x.shape == (len(tank.gaits), 50, 6) and y.shape == (len(tank.gaits), 50)

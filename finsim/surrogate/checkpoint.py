@@ -14,8 +14,10 @@ key                content
 ``state_dict``     the module's weights (float32 tensors)
 ``normalisation``  ``input_mean``, ``input_std`` (float64 tensors, feature units),
                    ``target_mean``, ``target_std`` (float, N)
-``data``           ``sha256`` of the tank data, ``description``, ``n_gaits``,
-                   ``train_gaits`` (``"all"`` or ``"holdout excluded"``), ``inputs``
+``data``           ``sha256`` of the arrays trained on
+                   (:func:`finsim.surrogate.data.tank_hash`), ``tank_sha256`` (the
+                   tank's own hash), ``description``, ``n_gaits``, ``train_gaits``
+                   (``"all"`` or ``"holdout excluded"``), ``inputs``
 ``training``       the training configuration (epochs, seed, lr, batch size, ...)
 ``metrics``        e.g. ``mean_abs_error_n`` on the training gaits, final loss
 =================  ==========================================================

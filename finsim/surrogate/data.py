@@ -52,28 +52,35 @@ HOLDOUT_RULES: Final = (
 _MATCH_TOL: Final = 1e-9
 
 
-def tank_hash(tank) -> str:
-    """Stable sha256 hex digest of a tank data object.
+SURROGATE_FIELDS: Final = ("gaits", "stroke_deg", "pitch_deg", "thrust_n")
 
-    Uses the object's own hash (``sha256()`` method or ``data_hash`` field) when it has
-    one, else hashes ``gaits``, ``stroke_deg``, ``pitch_deg`` and ``thrust_n`` (as
-    little-endian float64 with their shapes).
+
+def tank_hash(tank) -> str:
+    """sha256 hex digest of the arrays the surrogates learn from.
+
+    Covers ``gaits``, ``stroke_deg``, ``pitch_deg`` and ``thrust_n`` (names, shapes and
+    little-endian float64 bytes), not the tank's other fields: a change in, say,
+    ``power_w`` or the metadata leaves a checkpoint's data hash valid, because the
+    model never saw them. (The tank's own ``sha256()`` covers all arrays; checkpoints
+    store it as ``data.tank_sha256`` for information.)
     """
+    h = hashlib.sha256(b"finsim-surrogate-data-v1")
+    for name in SURROGATE_FIELDS:
+        a = np.ascontiguousarray(np.asarray(getattr(tank, name), dtype="<f8"))
+        h.update(f"{name}:{a.shape};".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def full_tank_hash(tank) -> str | None:
+    """The tank object's own hash (``sha256()`` or ``data_hash``), or None without one."""
     own = getattr(tank, "sha256", None)
     if callable(own):
         return str(own())
-    if isinstance(own, str):
-        return own
     own = getattr(tank, "data_hash", None)
     if own is not None:
         return str(own() if callable(own) else own)
-    h = hashlib.sha256()
-    for name in ("gaits", "stroke_deg", "pitch_deg", "thrust_n"):
-        a = np.ascontiguousarray(np.asarray(getattr(tank, name), dtype="<f8"))
-        h.update(name.encode())
-        h.update(str(a.shape).encode())
-        h.update(a.tobytes())
-    return h.hexdigest()
+    return None
 
 
 def check_tank(tank) -> None:
