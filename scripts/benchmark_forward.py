@@ -37,15 +37,17 @@ BATCHES = (1, 8, 50, 500)
 SECTION = "## Forward models (LSTM inference)"
 READING = """Reading. Per gait and step the recurrence is one (batch x 107) @ (107 x 400) float32
 product plus the gate nonlinearities and the cell update; at batch 50 the product alone
-costs about 26 us per gait (50 steps x 26 us / 50 gaits, ~150 GFLOP/s on one core, which
-is MKL's best here: numpy/OpenBLAS, `F.linear`, a transposed layout and K = 128 padding
-were all slower) and the elementwise part about as much again. The lean path removes the
+costs about 26 us per gait (50 steps x 26 us / 50 gaits, ~150 GFLOP/s on one core; in
+exploratory runs numpy/OpenBLAS, `F.linear`, a transposed layout and K = 128 padding were
+all slower) and the elementwise part about as much again. The lean path removes the
 per-call overheads (input projection, bias add, z-scoring, `nn.LSTM` dispatch, the
 motor model's rates and accelerations: motor angles cost ~4 us per gait at batch 50
 against ~23 us for `MotorModel.histories`), but the 40 us per gait at batch 50 would need
 a fused cell kernel (one compiled loop for the gates and the cell update). `torch.compile`
-was tried: 48 s to compile and a slower step (61 us) from per-call dispatch; numba or a C
-extension would add a build dependency, so they are not used. At batch 1 the cost is per-step
+of the cell was tried in an exploratory run (48 s to compile, and a slower step from
+per-call dispatch); numba or a C extension would add a build dependency, so they are not
+used. **Budget status: not met at batch 50** (~60 us against 40; the matrix product
+alone is 26), **borderline at batch 1** (`auto`, ~150-160 us against 150). At batch 1 the cost is per-step
 overhead, not arithmetic, and onnxruntime's fused LSTM kernel wins, so `auto` uses it
 below batch 16. Figures measured on the shared 2-core machine while other jobs ran
 (load average in the header line) are inflated; the minimum in brackets is the better
