@@ -5,7 +5,6 @@
 
   <default>
     <default class="uuv">
-      <geom rgba="0.8 0.8 0.8 1"/>
       <site group="4" size="0.01" rgba="1 0.3 0.1 1"/>
       <default class="visual">
         <!-- Visual geoms carry no mass and never collide. -->
