@@ -9,7 +9,8 @@ import math
 
 import numpy as np
 
-from controllers.inverse.loss import Objective, SearchResult
+from controllers.inverse.loss import Objective, SearchResult, project_z
+from finsim import gait as gait_mod
 
 
 def check_positive(name: str, value, integer: bool = False, allow_zero: bool = False):
@@ -90,6 +91,7 @@ class Searcher:
             rng = np.random.default_rng(self.seed)
         elif not isinstance(rng, np.random.Generator):
             raise ValueError(f"rng = {rng!r} must be a numpy.random.Generator or None")
+        choose_start(obj)
         z_best, n_iter = self._run(obj, rng)
         z_best = np.asarray(z_best, dtype=float).reshape(4)
         f_start = obj.evaluate(obj.z_start[None])[0]  # every searcher has evaluated it
@@ -99,3 +101,25 @@ class Searcher:
 
     def _run(self, obj: Objective, rng: np.random.Generator):
         raise NotImplementedError(f"{type(self).__name__} must implement _run")
+
+
+def choose_start(obj: Objective) -> None:
+    """Pick the start of a search that reverses the thrust direction.
+
+    When the request's sign differs from the current gait's half, the working frame
+    holds the *mirrored* current gait, whose projection onto the positive domain is
+    the zero-amplitude corner ``(0, 0, f, o)``. Thrust there needs stroke and pitch
+    together, so every one-coordinate poll sees no change and a pattern search stalls
+    (found in the closed loop: HJPS and GPS stayed at 0 N for the rest of a run).
+    The other natural start is the current gait's own shape in the new half (the
+    folded current gait: "keep the kinematics, turn the fin round"). Both are
+    evaluated in one batched call and the search starts from the one with the lower
+    loss; with no sign change nothing happens.
+    """
+    folded = gait_mod.fold(obj.current[None])[0]
+    z_alt = project_z(gait_mod.to_normalised(folded))[0]
+    if np.allclose(z_alt, obj.z_start):
+        return
+    losses = obj.evaluate(np.vstack([obj.z_start, z_alt]))
+    if losses[1] < losses[0]:
+        obj.z_start = z_alt
