@@ -18,8 +18,11 @@ LSTM backends (``backend=``):
   input projection or bias add); the gate order is permuted so one ``sigmoid_``
   covers i, f and o; buffers are reused between calls of the same batch size. Equal to ``"torch"``
   within 1e-5 N (``tests/test_surrogate_infer.py``).
-* ``"onnx"``: onnxruntime on the exported network (optional extra ``onnx``); the
-  fastest at small batches, where per-step overheads dominate the lean path.
+* ``"onnx"``: onnxruntime (optional extra ``onnx``); the fastest at small batches,
+  where per-step overheads dominate the lean path. Mean thrust runs a folded graph
+  (:class:`FoldedMeanLSTM`: z-scores in the weights, time-major input, cycle mean
+  before the head) through IOBinding on per-batch-size numpy buffers; histories run
+  the exported :class:`RawLSTM` graph.
 * ``"auto"`` (default): ``"onnx"`` for batches below ``ONNX_BELOW`` when
   onnxruntime is installed, else ``"lean"``. The crossover comes from
   ``scripts/benchmark_forward.py`` (``docs/benchmarks.md``).
@@ -221,6 +224,49 @@ class RawLSTM(torch.nn.Module):
         return self.net((x - self.mu) / self.sd) * self.t_std + self.t_mean  # (n, steps)
 
 
+class FoldedMeanLSTM(torch.nn.Module):
+    """The LSTM for onnxruntime's mean-thrust path: raw time-major ``x (50, n, 6)`` -> ``(n,)`` N.
+
+    The z-scores are folded into the input weights and bias, the target scale into the
+    head, and the cycle mean is taken before the (linear) head, so the exported graph is
+    one ``LSTM`` node, a ``ReduceMean`` and a ``Gemm``, with no transposes (time-major
+    input) and no normalisation nodes. Used inside :class:`LSTMForwardModel` only; the
+    portable export stays :class:`RawLSTM`.
+    """
+
+    def __init__(self, module: LSTMThrust, zscore: ZScore):
+        super().__init__()
+        src = module.lstm
+        self.lstm = torch.nn.LSTM(src.input_size, src.hidden_size)  # time-major
+        self.head = torch.nn.Linear(src.hidden_size, 1)
+        mu = torch.tensor(zscore.input_mean, dtype=torch.float64)
+        sd = torch.tensor(zscore.input_std, dtype=torch.float64)
+        w_in = src.weight_ih_l0.detach().double() / sd  # W z(x) = (W / sd) x - (W / sd) mu
+        with torch.no_grad():
+            self.lstm.weight_ih_l0.copy_(w_in.float())
+            self.lstm.weight_hh_l0.copy_(src.weight_hh_l0.detach())
+            self.lstm.bias_ih_l0.copy_((src.bias_ih_l0.detach().double() - w_in @ mu).float())
+            self.lstm.bias_hh_l0.copy_(src.bias_hh_l0.detach())
+            self.head.weight.copy_((module.head.weight.detach().double() * zscore.target_std).float())
+            self.head.bias.copy_((module.head.bias.detach().double() * zscore.target_std
+                                  + zscore.target_mean).float())
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        h, _ = self.lstm(x)  # (steps, n, H)
+        return self.head(h.mean(0)).squeeze(-1)  # (n,)
+
+
+def folded_mean_onnx_bytes(folded: FoldedMeanLSTM, opset: int = 17) -> bytes:
+    """Serialise :class:`FoldedMeanLSTM` (input ``x`` (50, batch, 6); output ``mean_thrust_n``)."""
+    buf = io.BytesIO()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        torch.onnx.export(folded.eval(), (torch.zeros(HISTORY_SAMPLES, 2, 6),), buf, input_names=["x"],
+                          output_names=["mean_thrust_n"], opset_version=opset, dynamo=False,
+                          dynamic_axes={"x": {1: "batch"}, "mean_thrust_n": {0: "batch"}})
+    return buf.getvalue()
+
+
 def onnx_bytes(raw: RawLSTM, opset: int = 17) -> bytes:
     """Serialise :class:`RawLSTM` to ONNX (inputs ``static``, ``angles``; output ``thrust_n``)."""
     buf = io.BytesIO()
@@ -284,18 +330,54 @@ class LSTMForwardModel(_FastFold, SymmetricForwardModel):
             raise ValueError(f"threads = {threads!r}: must be an integer >= 1 or None")
         self.threads = None if threads is None else int(threads)
         self._ort = None
+        self._ort_mean = None  # (session, {batch: (x, out, io_binding)}) of FoldedMeanLSTM
         self._use_onnx_below = ONNX_BELOW if (backend == "auto" and onnxruntime_available()) else 0
 
     # -- backends ---------------------------------------------------------------
-    def _session(self):
-        if self._ort is None:
-            import onnxruntime as ort
+    def _new_session(self, model_bytes: bytes):
+        import onnxruntime as ort
 
-            so = ort.SessionOptions()
-            so.intra_op_num_threads = self.threads or 0
-            so.inter_op_num_threads = 1
-            self._ort = ort.InferenceSession(onnx_bytes(self.raw), so, providers=["CPUExecutionProvider"])
+        so = ort.SessionOptions()
+        so.intra_op_num_threads = self.threads or 0
+        so.inter_op_num_threads = 1
+        return ort.InferenceSession(model_bytes, so, providers=["CPUExecutionProvider"])
+
+    def _session(self):
+        """onnxruntime session of the exported :class:`RawLSTM` (thrust histories)."""
+        if self._ort is None:
+            self._ort = self._new_session(onnx_bytes(self.raw))
         return self._ort
+
+    def _onnx_mean(self, gaits: np.ndarray, stroke: np.ndarray, pitch: np.ndarray) -> np.ndarray:
+        """Mean thrust ``(n,)`` N through the :class:`FoldedMeanLSTM` session.
+
+        The input and output arrays are bound once per batch size (IOBinding on numpy
+        buffers, the last few sizes kept), so a call only fills ``x`` and runs: about
+        10 us less per call than ``run()`` with a feed dict on the exported graph.
+        """
+        import onnxruntime as ort
+
+        if self._ort_mean is None:
+            self._ort_mean = (self._new_session(folded_mean_onnx_bytes(FoldedMeanLSTM(self.module, self.zscore))),
+                              {})
+        sess, bound = self._ort_mean
+        n = len(gaits)
+        entry = bound.get(n)
+        if entry is None:
+            x = np.empty((HISTORY_SAMPLES, n, 6), dtype=np.float32)  # (steps, n, features)
+            out = np.empty(n, dtype=np.float32)
+            binding = sess.io_binding()
+            binding.bind_ortvalue_input("x", ort.OrtValue.ortvalue_from_numpy(x))
+            binding.bind_ortvalue_output("mean_thrust_n", ort.OrtValue.ortvalue_from_numpy(out))
+            if len(bound) >= 8:
+                bound.pop(next(iter(bound)))
+            entry = bound[n] = (x, out, binding)
+        x, out, binding = entry
+        x[:, :, :4] = gaits  # static kinematics, constant over the cycle
+        x[:, :, 4] = stroke.T
+        x[:, :, 5] = pitch.T
+        sess.run_with_iobinding(binding)
+        return out.astype(float)
 
     def _run(self, gaits: np.ndarray, mean_only: bool, backend: str | None = None):
         backend = backend or self.backend
@@ -313,6 +395,8 @@ class LSTMForwardModel(_FastFold, SymmetricForwardModel):
             finally:
                 if self.threads is not None and prev != self.threads:
                     torch.set_num_threads(prev)
+        if backend == "onnx" and mean_only:
+            return self._onnx_mean(gaits, stroke, pitch)
         if backend == "onnx":
             ang = np.stack([stroke, pitch], axis=-1).astype(np.float32)
             out = self._session().run(None, {"static": gaits.astype(np.float32), "angles": ang})[0]
