@@ -24,7 +24,8 @@ Weights: ``w_t`` in {0.9, 0.95, 1.0}, ``w_k = 1 - w_t``, ``w_e = 0`` (paper).
 Outputs in ``--out``: ``synthetic.csv`` (one row per request, appended and flushed as
 it goes), ``synthetic.png`` (thrust loss and kinematic loss against ``dT_max``, a colour
 per searcher and a line style per weight: dotted 0.9, dashed 0.95, solid 1.0, as in the
-paper), ``summary.csv``; the summary table is printed.
+paper), ``summary.csv``; the summary table is printed. ``--config`` takes a TOML file of
+defaults for the flags (:mod:`finsim.cliconfig`), e.g. ``searchers = ["mc", "gps"]``.
 """
 
 from __future__ import annotations
@@ -37,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
-from finsim import cliutil
+from finsim import cliconfig, cliutil
 from finsim import gait as gait_mod
 
 REQUEST_MIN_N = 0.2  # paper: requests restricted to 0.2 .. 1.2 N
@@ -124,21 +125,50 @@ def load_forward_model(spec: str):
     return loader(path)
 
 
+def cli_defaults() -> dict:
+    """Options a ``--config`` TOML may set (keys as the flags, ``_`` for ``-``); the flag wins.
+
+    In the file ``searchers`` and ``weights`` may be TOML lists (``weights = [0.9, 1.0]``)
+    or the comma-separated strings the flags take.
+    """
+    from controllers.inverse import SEARCHERS
+
+    return {"model": "lstm", "searchers": ",".join(SEARCHERS),
+            "weights": ",".join(str(w) for w in THRUST_WEIGHTS), "n_requests": 100,
+            "threads": 1, "seed": 0, "out": Path("results/synthetic")}
+
+
+def _cli_getters():
+    return {"model": cliconfig.string(), "searchers": cliconfig.comma_list(str, "searcher names"),
+            "weights": cliconfig.comma_list(float, "numbers in [0, 1]"),
+            "n_requests": cliconfig.integer(minimum=1), "threads": cliconfig.integer(minimum=1),
+            "seed": cliconfig.integer(minimum=0), "out": cliconfig.path()}
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from controllers.inverse import SEARCHERS
 
-    parser.add_argument("--model", default="lstm",
+    cliutil.add_config_argument(parser, what="defaults for the flags below (keys as the flags, "
+                                "_ for -; searchers and weights may be lists)")
+    parser.add_argument("--model",
                         help="forward model: lstm | dnn | analytic (toy surface) | checkpoint PATH")
-    parser.add_argument("--searchers", default=",".join(SEARCHERS),
-                        help=f"comma-separated searchers, from {', '.join(SEARCHERS)}")
-    parser.add_argument("--weights", default=",".join(str(w) for w in THRUST_WEIGHTS),
-                        help="comma-separated thrust weights w_t in [0, 1]; w_k = 1 - w_t")
-    parser.add_argument("--n-requests", type=int, default=100,
-                        help="requests per data set (paper: 100)")
-    parser.add_argument("--threads", type=int, default=1,
-                        help="torch CPU threads for the forward model (one core, as onboard)")
+    parser.add_argument("--searchers",
+                        help=f"comma-separated searcher names, from {', '.join(SEARCHERS)}")
+    parser.add_argument("--weights",
+                        help="comma-separated thrust weights w_t in [0, 1], dimensionless; w_k = 1 - w_t")
+    parser.add_argument("--n-requests", type=int,
+                        help="requests per data set, count (paper: 100)")
+    parser.add_argument("--threads", type=int,
+                        help="torch CPU threads for the forward model, count (1: one core, as onboard)")
     cliutil.add_seed_argument(parser, what="the request sequences and the Monte Carlo samples")
-    cliutil.add_out_argument(parser, default="results/synthetic")
+    cliutil.add_out_argument(parser, default="results/synthetic",
+                             what="output folder for synthetic.csv, summary.csv and synthetic.png")
+    cliconfig.add_config_defaults(parser, cli_defaults())
+
+
+def options(args: argparse.Namespace) -> argparse.Namespace:
+    """The run's options: flags, else ``--config`` keys, else :func:`cli_defaults`."""
+    return cliconfig.resolve(args, cli_defaults(), _cli_getters())
 
 
 def _parse_list(text: str, name: str) -> list[str]:
@@ -223,6 +253,7 @@ def plot(rows: list[dict], path: Path) -> None:
 def run(args: argparse.Namespace) -> int:
     from controllers.inverse import SEARCHERS, make_searcher
 
+    args = options(args)
     seed = cliutil.check_seed(args.seed)
     names = _parse_list(args.searchers, "--searchers")
     for n in names:

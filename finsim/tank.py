@@ -629,18 +629,46 @@ def plot_mean_thrust(data: TankData, path) -> Path:
 
 # --------------------------------------------------------------------------- CLI
 
+# Options a --config TOML may set (keys as the flags, ``_`` for ``-``); the flag wins.
+CLI_DEFAULTS: Final = {"out": None, "seed": 0, "plot": None, "no_progress": False}
+
+
+def _cli_getters():
+    from finsim import cliconfig
+
+    return {"out": cliconfig.path(), "seed": cliconfig.integer(minimum=0),
+            "plot": cliconfig.path(), "no_progress": cliconfig.boolean()}
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--out", type=Path, default=None,
-                        help="output .npz (default: the cache file tank_v1_seed<SEED>.npz)")
-    parser.add_argument("--seed", type=int, default=0, help="random seed (>= 0)")
-    parser.add_argument("--plot", type=Path, default=None,
-                        help="also write the mean-thrust heatmap PNG here")
+    from finsim import cliconfig, cliutil
+
+    cliutil.add_config_argument(parser, what="defaults for the flags below (keys out, seed, "
+                                "plot, no_progress)")
+    cliutil.add_out_argument(parser, None, what="tank data file to write, .npz (default: the cache "
+                             "file tank_v1_seed<SEED>.npz)")
+    cliutil.add_seed_argument(parser, what="the tank's sensor noise and cycle-to-cycle gains")
+    parser.add_argument("--plot", type=Path, metavar="PATH",
+                        help="also write the mean-thrust heatmap PNG to this file")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    cliconfig.add_config_defaults(parser, CLI_DEFAULTS)
+
+
+def options(args: argparse.Namespace) -> argparse.Namespace:
+    """The run's options: flags, else ``--config`` keys, else :data:`CLI_DEFAULTS`."""
+    from finsim import cliconfig, cliutil
+
+    opts = cliconfig.resolve(args, CLI_DEFAULTS, _cli_getters())
+    cliutil.check_seed(opts.seed)
+    return opts
 
 
 def run(args: argparse.Namespace) -> int:
+    from finsim import cliconfig
+
+    args = options(args)
     out = args.out if args.out is not None else default_path(args.seed)
-    data = run_tank(seed=args.seed, progress=not args.no_progress)
+    data = run_tank(seed=args.seed, progress=cliconfig.progress_enabled(args.no_progress))
     save(data, out)
     mt = data.mean_thrust_n
     att = gait_mod.is_attainable(data.gaits)

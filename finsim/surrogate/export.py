@@ -17,6 +17,11 @@ thrust_n    (batch, 50) float32 thrust history, N; its mean is the average thrus
 ==========  ==================  =====================================================
 
 Negative gaits use the symmetry on the caller's side: ``T(-s, -p, f, -o) = -T(s, p, f, o)``.
+
+CLI: ``finsim export onnx --out lstm.onnx [--checkpoint PATH] [--opset 17] [--config FILE]``;
+the TOML file may set ``out``, ``checkpoint`` and ``opset``. There is no ``--seed``: an
+export draws no random numbers (the weights come from the checkpoint and the trace
+input is fixed), so the same checkpoint and opset always give the same graph.
 """
 
 from __future__ import annotations
@@ -37,14 +42,43 @@ def export_onnx(checkpoint, out, opset: int = 17) -> Path:
     return out
 
 
+# Options a --config TOML may set (keys as the flags); the flag wins. ``out`` has no
+# default: it must come from the flag or the file.
+CLI_DEFAULTS = {"out": None, "checkpoint": DEFAULT_LSTM, "opset": 17}
+
+
+def _cli_getters():
+    from finsim import cliconfig as cc
+
+    return {"out": cc.path(), "checkpoint": cc.path(), "opset": cc.integer(minimum=1)}
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from finsim import cliconfig, cliutil
+
     parser.add_argument("format", choices=("onnx",), help="export format")
-    parser.add_argument("--out", required=True, help="output file, e.g. lstm.onnx")
-    parser.add_argument("--checkpoint", default=str(DEFAULT_LSTM), help="LSTM checkpoint to export")
-    parser.add_argument("--opset", type=int, default=17, help="ONNX opset version")
+    cliutil.add_config_argument(parser, what="defaults for the flags below (keys out, checkpoint, opset)")
+    cliutil.add_out_argument(parser, None, what="ONNX file to write, e.g. lstm.onnx, required here "
+                             "or in --config")
+    parser.add_argument("--checkpoint", type=Path, metavar="PATH", help="LSTM checkpoint file to export")
+    parser.add_argument("--opset", type=int,
+                        help="ONNX opset version, a dimensionless integer (which ones work is torch's call)")
+    cliconfig.add_config_defaults(parser, CLI_DEFAULTS)
+
+
+def options(args: argparse.Namespace) -> argparse.Namespace:
+    """The run's options: flags, else ``--config`` keys, else :data:`CLI_DEFAULTS`."""
+    from finsim import cliconfig
+
+    opts = cliconfig.resolve(args, CLI_DEFAULTS, _cli_getters())
+    if opts.out is None:
+        raise ValueError("--out is required (the ONNX file to write), on the command line "
+                         "or as out = \"...\" in --config")
+    return opts
 
 
 def run(args: argparse.Namespace) -> int:
+    args = options(args)
     out = export_onnx(args.checkpoint, args.out, opset=args.opset)
     print(f"wrote {out} ({out.stat().st_size / 1024:.0f} KiB): inputs static (batch, 4), "
           "angles (batch, 50, 2) deg; output thrust_n (batch, 50) N")
