@@ -831,7 +831,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--searchers", default=None,
                         help="comma-separated searcher names (default: mc,hjps,gps)")
     parser.add_argument("--weights", default=None,
-                        help="comma-separated thrust weights w_t in [0, 1] (w_k = 1 - w_t)")
+                        help="comma-separated thrust weights w_t in [0, 1], dimensionless (w_k = 1 - w_t)")
     parser.add_argument("--plant", default=None, choices=PLANTS,
                         help="plant: MuJoCo with surrogate thrust, MuJoCo with blade-element "
                              "forces, or a point mass (default: surrogate)")

@@ -505,8 +505,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "(toy surface) or module:factory")
     parser.add_argument("--searcher", default="gps", help="inverse searcher (mc, hjps, gps, ...)")
     parser.add_argument("--w-t", type=float, default=0.95,
-                        help="thrust weight w_t of the inverse model's loss, in [0, 1] "
-                             "(w_k = 1 - w_t)")
+                        help="thrust weight w_t of the inverse model's loss, in [0, 1], "
+                             "dimensionless (w_k = 1 - w_t)")
     parser.add_argument("--targets", type=int, default=3, help="number of random targets")
     parser.add_argument("--cycles-per-target", type=int, default=6,
                         help="flapping cycles spent on each target")

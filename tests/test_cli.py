@@ -234,7 +234,7 @@ NUMERIC_HINT_RE = re.compile(r"\[\s*-?\d|\bnumbers?\b|\bweights?\b|\bgains?\b")
 # Flags of modules owned by others that still lack a unit (finsim.closed_loop,
 # finsim.render): listed so that this test catches any new gap; remove an entry once
 # its help says "dimensionless".
-KNOWN_GAPS = {("closed-loop", "--weights"), ("render", "--w-t")}
+KNOWN_GAPS: set[tuple[str, str]] = set()
 
 
 def _unit_problem(action: argparse.Action) -> str | None:

@@ -29,7 +29,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from finsim.paths import CHECKPOINT_DIR, REPO_DIR
+from finsim.paths import CHECKPOINT_DIR
 from finsim.surrogate import checkpoint as ckpt_mod
 from finsim.surrogate import data as data_mod
 from finsim.surrogate.models import DNNThrust, LSTMThrust
@@ -234,7 +234,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="checkpoint file to write (default finsim/checkpoints/<kind>_default.pt "
                              "or _holdout.pt)")
     parser.add_argument("--loss-png", type=Path, metavar="PATH",
-                        help="loss-curve PNG file (default docs/img/loss_<out stem>.png)")
+                        help="loss-curve PNG file (default: loss_<out stem>.png beside the checkpoint)")
     parser.add_argument("--threads", type=int, help="torch CPU threads while training, count")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     cliconfig.add_config_defaults(parser, CLI_DEFAULTS)
@@ -268,7 +268,7 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else CHECKPOINT_DIR / f"{args.kind}_{'holdout' if args.holdout else 'default'}.pt"
     ckpt, losses = train(tank, config, description=description, progress=show)
     ckpt_mod.save(out, ckpt)
-    png = Path(args.loss_png) if args.loss_png else REPO_DIR / "docs" / "img" / f"loss_{out.stem}.png"
+    png = Path(args.loss_png) if args.loss_png else out.with_name(f"loss_{out.stem}.png")
     plot_losses(losses, png, f"{args.kind} training loss ({ckpt['data']['train_gaits']} gaits)")
     m = ckpt["metrics"]
     print(f"wrote {out} ({out.stat().st_size / 1024:.0f} KiB) and {png}")
