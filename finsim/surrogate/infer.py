@@ -82,31 +82,45 @@ class MotorAngles50:
         self._amp0, self._f0 = amps[0], freqs[0]
         self._na, self._nf = len(amps), len(freqs)
         self._phase = np.arange(HISTORY_SAMPLES) / HISTORY_SAMPLES
+        # contiguous (amps * freqs, L) copies of both tables, for the batched gathers
+        self._s50_rows = np.ascontiguousarray(self._s50.reshape(self._na * self._nf, -1))
+        self._p_rows = np.ascontiguousarray(self._p.reshape(self._na * self._nf, -1))
 
-    def _corners(self, amp, ff):
+    def _amp_corner(self, amp):
         ia = np.clip((amp - self._amp0) / motor_mod.TABLE_AMP_STEP_DEG, 0, self._na - 1 - 1e-9)
-        jf = np.clip((ff - self._f0) / motor_mod.TABLE_FREQ_STEP_HZ, 0, self._nf - 1 - 1e-9)
-        i0, j0 = ia.astype(int), jf.astype(int)
-        return i0, j0, (ia - i0)[:, None], (jf - j0)[:, None]
+        i0 = ia.astype(int)
+        return i0, (ia - i0)[:, None]
 
-    @staticmethod
-    def _bilinear(t, i0, j0, wa, wf):
-        return ((1 - wa) * ((1 - wf) * t[i0, j0] + wf * t[i0, j0 + 1])
-                + wa * ((1 - wf) * t[i0 + 1, j0] + wf * t[i0 + 1, j0 + 1]))
+    def _bilinear(self, rows, i0, j0, wa, wf):
+        """Bilinear blend of table rows ``t[i, j]`` stored as ``rows[i * n_freqs + j]``.
+
+        One-axis takes from the flattened table are cheaper than 2-D fancy indexing;
+        the arithmetic is that of the 2-D form, term for term (same bits).
+        """
+        nf = self._nf
+        k = i0 * nf + j0
+        return ((1 - wa) * ((1 - wf) * rows.take(k, 0) + wf * rows.take(k + 1, 0))
+                + wa * ((1 - wf) * rows.take(k + nf, 0) + wf * rows.take(k + nf + 1, 0)))
 
     def __call__(self, gaits: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(stroke_deg, pitch_deg)``, each ``(n, 50)``, for positive-half gaits ``(n, 4)``."""
         g = gaits
         if len(g) == 1:
             return self._one(g[0])
-        stroke = self._bilinear(self._s50, *self._corners(g[:, 0], g[:, 2]))
-        rows = self._bilinear(self._p, *self._corners(g[:, 1], g[:, 2]))  # (n, TABLE_PHASES)
+        jf = np.clip((g[:, 2] - self._f0) / motor_mod.TABLE_FREQ_STEP_HZ, 0, self._nf - 1 - 1e-9)
+        j0 = jf.astype(int)
+        wf = (jf - j0)[:, None]
+        i0, wa = self._amp_corner(g[:, 0])
+        stroke = self._bilinear(self._s50_rows, i0, j0, wa, wf)
+        i0, wa = self._amp_corner(g[:, 1])
+        rows = self._bilinear(self._p_rows, i0, j0, wa, wf)  # (n, TABLE_PHASES)
         n_ph = motor_mod.TABLE_PHASES
         p = ((self._phase[None, :] + g[:, 3:4]) % 1.0) * n_ph
         k0 = p.astype(int) % n_ph
         wp = p - np.floor(p)
-        pitch = (np.take_along_axis(rows, k0, 1) * (1 - wp)
-                 + np.take_along_axis(rows, (k0 + 1) % n_ph, 1) * wp)
+        base = np.arange(len(g))[:, None] * n_ph  # row offsets into rows.ravel()
+        flat = rows.ravel()
+        pitch = flat.take(k0 + base) * (1 - wp) + flat.take((k0 + 1) % n_ph + base) * wp
         return stroke, pitch
 
     def _one(self, row):
