@@ -19,7 +19,7 @@ Rows:
     draw).
 
 The table is printed and, unless ``--no-write``, written into ``<--out>/surrogate.md``
-(default ``docs/``) between the ``<!-- evaluate:begin -->`` and ``<!-- evaluate:end -->``
+(default ``results/evaluate/``; ``--out docs`` refreshes this project's docs page) between the ``<!-- evaluate:begin -->`` and ``<!-- evaluate:end -->``
 markers, with the Figure-4-like PNG ``<--out>/img/surrogate_histories.png`` (predicted
 against tank thrust histories of held-out, i.e. interpolated, gaits). ``--config`` takes
 a TOML file of defaults for the flags (:mod:`finsim.cliconfig`).
@@ -34,7 +34,6 @@ from pathlib import Path
 import numpy as np
 
 from finsim import gait as gait_mod
-from finsim.paths import REPO_DIR
 from finsim.surrogate import DEFAULT_DNN, DEFAULT_LSTM, HOLDOUT_DNN, HOLDOUT_LSTM, load
 from finsim.surrogate import checkpoint as ckpt_mod
 from finsim.surrogate import data as data_mod
@@ -180,7 +179,7 @@ def write_markdown(table: str, path) -> Path:
 
 # Options a --config TOML may set (keys as the flags, ``_`` for ``-``); the flag wins.
 CLI_DEFAULTS = {"data": None, "data_seed": 0, "seed": 0, "lstm": DEFAULT_LSTM, "dnn": DEFAULT_DNN,
-                "holdout_lstm": HOLDOUT_LSTM, "holdout_dnn": HOLDOUT_DNN, "out": REPO_DIR / "docs",
+                "holdout_lstm": HOLDOUT_LSTM, "holdout_dnn": HOLDOUT_DNN, "out": Path("results") / "evaluate",
                 "no_write": False, "no_progress": False}
 
 
