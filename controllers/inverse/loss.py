@@ -197,14 +197,21 @@ class Objective:
 
     @staticmethod
     def key(z_row) -> tuple:
-        return tuple(np.round(np.asarray(z_row, dtype=float), _KEY_DECIMALS) + 0.0)
+        """Cache key of one normalised point ``(4,)``: its coordinates rounded to 1e-9."""
+        return tuple((np.round(np.asarray(z_row, dtype=float), _KEY_DECIMALS) + 0.0).tolist())
 
-    def _fill(self, z: np.ndarray) -> None:
+    @staticmethod
+    def keys(z) -> list[tuple]:
+        """Cache keys of the rows of ``z`` ``(k, 4)``: :meth:`key` of each row, in one rounding."""
+        rounded = np.round(np.asarray(z, dtype=float).reshape(-1, 4), _KEY_DECIMALS) + 0.0
+        return [tuple(r) for r in rounded.tolist()]
+
+    def _fill(self, z: np.ndarray, keys: list[tuple] | None = None) -> None:
         new_keys, new_rows = [], []
         seen = set()
-        for row in z:
-            k = self.key(row)
-            if k not in self._cache and k not in seen:
+        cache = self._cache
+        for row, k in zip(z, self.keys(z) if keys is None else keys):
+            if k not in cache and k not in seen:
                 seen.add(k)
                 new_keys.append(k)
                 new_rows.append(row)
@@ -235,8 +242,8 @@ class Objective:
         """
         if self.w_e > 0.0:
             raise ValueError("Objective.seed: seeded points carry no power; not allowed with w_e > 0")
-        for row, t in zip(np.atleast_2d(z), np.asarray(thrust_n, dtype=float).reshape(-1)):
-            self._cache.setdefault(self.key(row), (float(t), float("nan")))
+        for k, t in zip(self.keys(np.atleast_2d(z)), np.asarray(thrust_n, dtype=float).reshape(-1)):
+            self._cache.setdefault(k, (float(t), float("nan")))
 
     def terms(self, z) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(loss, thrust_n, thrust_loss_n, kinematic_loss, efficiency_loss), each ``(k,)``.
@@ -245,8 +252,10 @@ class Objective:
         that of the positive-half gait (working frame).
         """
         z = np.atleast_2d(np.asarray(z, dtype=float))
-        self._fill(z)
-        vals = np.array([self._cache[self.key(r)] for r in z]).reshape(-1, 2)
+        keys = self.keys(z)
+        self._fill(z, keys)
+        cache = self._cache
+        vals = np.array([cache[k] for k in keys]).reshape(-1, 2)
         thrust, power = vals[:, 0], vals[:, 1]
         lt = np.abs(self.target_w - thrust)
         lk = np.sqrt(np.sum((z - self.z_current) ** 2, axis=1))

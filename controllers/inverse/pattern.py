@@ -46,6 +46,11 @@ _IMPROVE = 1e-12  # a move must lower the loss by more than this
 POLL_DIRECTIONS = np.repeat(np.eye(4), 2, axis=0) * np.tile([1.0, -1.0], 4)[:, None]
 
 
+def _same(a: np.ndarray, b: np.ndarray) -> bool:
+    """``np.allclose(a, b, atol=1e-12, rtol=0)`` for finite points, without its overhead."""
+    return float(np.max(np.abs(a - b))) <= 1e-12
+
+
 def walk(obj: Objective, x: np.ndarray, fx: float, d: np.ndarray, line_batch: int):
     """Move from ``x`` by ``d`` (iterated projection) while the loss improves.
 
@@ -57,9 +62,7 @@ def walk(obj: Objective, x: np.ndarray, fx: float, d: np.ndarray, line_batch: in
         y = x
         for _ in range(line_batch):
             y = project_z(y + d)[0]
-            if pts and np.allclose(y, pts[-1], atol=1e-12, rtol=0):
-                break
-            if not pts and np.allclose(y, x, atol=1e-12, rtol=0):
+            if _same(y, pts[-1] if pts else x):
                 break
             pts.append(y)
         if not pts:
