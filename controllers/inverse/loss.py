@@ -258,10 +258,25 @@ class Objective:
         vals = np.array([cache[k] for k in keys]).reshape(-1, 2)
         thrust, power = vals[:, 0], vals[:, 1]
         lt = np.abs(self.target_w - thrust)
-        lk = np.sqrt(np.sum((z - self.z_current) ** 2, axis=1))
+        lk = self._kinematic_loss(z)
         le = self.efficiency_loss(thrust, power) if self.w_e > 0 else np.zeros(len(z))
         loss = self.w_t * lt + self.w_k * lk + self.w_e * le
         return loss, thrust, lt, lk, le
+
+    def _kinematic_loss(self, z: np.ndarray) -> np.ndarray:
+        """``L_k`` of normalised points ``(k, 4)`` from the actual current gait, step sizes."""
+        return np.sqrt(np.sum((z - self.z_current) ** 2, axis=1))
+
+    def loss_floor(self, z) -> np.ndarray:
+        """``w_k * L_k`` of normalised points ``(k, 4)``: a lower bound of their loss, no evaluation.
+
+        ``L_t`` and ``L_e`` are never negative, and the loss is summed as
+        ``(w_t L_t + w_k L_k) + w_e L_e`` from the same ``w_k L_k`` bits, so with
+        IEEE rounding (monotone) ``evaluate(z) >= loss_floor(z)`` holds exactly, not
+        just up to rounding: a point whose floor is at least ``f`` cannot score below
+        ``f``, and a searcher that only asks "does it improve on f?" may skip it.
+        """
+        return self.w_k * self._kinematic_loss(np.atleast_2d(np.asarray(z, dtype=float)))
 
     def efficiency_loss(self, thrust_n, power_w) -> np.ndarray:
         """``L_e`` from thrust (N) and power (W), see the module docstring."""

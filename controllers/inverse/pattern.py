@@ -51,10 +51,26 @@ def _same(a: np.ndarray, b: np.ndarray) -> bool:
     return float(np.max(np.abs(a - b))) <= 1e-12
 
 
+def _can_improve(obj: Objective, z: np.ndarray, fx: float) -> np.ndarray:
+    """``(k,)`` bool: whether points ``z`` ``(k, 4)`` could improve on ``fx`` at all.
+
+    False where the kinematic floor ``w_k L_k`` (:meth:`Objective.loss_floor`, an exact
+    lower bound of the loss) already reaches ``fx - _IMPROVE``: such a point is a
+    non-improving point whatever the forward model says, so it need not be evaluated.
+    Only where the answer depends on improvement alone (HJPS's poll, the walks, the
+    first steps of Algorithm 2), never where a loss value is used (GPS's poll).
+    """
+    if obj.w_k == 0.0:  # no bound but 0: nothing to skip unless the loss is exactly 0
+        return np.ones(len(z), dtype=bool)
+    return ~(obj.loss_floor(z) >= fx - _IMPROVE)
+
+
 def walk(obj: Objective, x: np.ndarray, fx: float, d: np.ndarray, line_batch: int):
     """Move from ``x`` by ``d`` (iterated projection) while the loss improves.
 
-    Evaluates up to ``line_batch`` points per call. Returns ``(x, fx, n_steps)``.
+    Evaluates up to ``line_batch`` points per call, none past the first point whose
+    kinematic floor rules out an improvement (the walk would stop there). Returns
+    ``(x, fx, n_steps)``.
     """
     n_steps = 0
     while not obj.exhausted:
@@ -67,6 +83,12 @@ def walk(obj: Objective, x: np.ndarray, fx: float, d: np.ndarray, line_batch: in
             pts.append(y)
         if not pts:
             break
+        ok = _can_improve(obj, np.asarray(pts), fx)
+        if not ok.all():
+            first_out = int(np.argmin(ok))
+            pts = pts[:first_out]  # the walk stops at pts[first_out] at the latest
+            if not pts:
+                break
         f = obj.evaluate(np.asarray(pts))
         advanced = 0
         for yi, fi in zip(pts, f):
@@ -76,7 +98,7 @@ def walk(obj: Objective, x: np.ndarray, fx: float, d: np.ndarray, line_batch: in
             else:
                 break
         n_steps += advanced
-        if advanced < len(pts) or len(pts) < line_batch:
+        if advanced < len(pts) or len(pts) < line_batch or not ok.all():
             break
     return x, fx, n_steps
 
@@ -117,8 +139,10 @@ class PatternSearcher(Searcher):
             if fx is None:
                 f = obj.evaluate(np.vstack([x[None], poll]))
                 fx, fp = float(f[0]), f[1:]
+            elif self.search_upon_failure:
+                fp = obj.evaluate(poll)  # Algorithm 2 uses every poll loss: a complete poll
             else:
-                fp = obj.evaluate(poll)
+                fp = self._evaluate_if_can_improve(obj, poll, fx)
             j = int(np.argmin(fp))
             if fp[j] < fx - _IMPROVE:
                 x_prev = x
@@ -131,6 +155,21 @@ class PatternSearcher(Searcher):
                     continue
             m /= self.mesh_divider
         return x, n_iter
+
+    @staticmethod
+    def _evaluate_if_can_improve(obj: Objective, z: np.ndarray, fx: float) -> np.ndarray:
+        """Losses of ``z`` ``(k, 4)``, with ``inf`` for points that cannot improve on ``fx``.
+
+        Only for uses that ask which points improve (and the best of those): a skipped
+        point is non-improving either way, so the outcome is that of a full evaluation.
+        """
+        ok = _can_improve(obj, z, fx)
+        if ok.all():
+            return obj.evaluate(z)
+        f = np.full(len(z), np.inf)
+        if ok.any():
+            f[ok] = obj.evaluate(z[ok])
+        return f
 
     def _search_upon_failure(self, obj: Objective, x, fx, poll, fp):
         """The paper's Algorithm 2 after a failed poll; returns ``(moved, x, fx)``."""
@@ -146,7 +185,7 @@ class PatternSearcher(Searcher):
         # v_j = sum of the j + 1 smallest-increase directions, j = n_k - 1 .. 1
         vs = [u[order[: j + 1]].sum(axis=0) for j in range(n_k - 1, 0, -1)]
         first = project_z(x[None] + np.asarray(vs))  # (3, 4)
-        f_first = obj.evaluate(first)
+        f_first = self._evaluate_if_can_improve(obj, first, fx)
         for v, y, fy in zip(vs, first, f_first):
             if fy < fx - _IMPROVE:
                 y, fy, _ = walk(obj, y, float(fy), v, self.line_batch)
