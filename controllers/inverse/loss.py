@@ -234,6 +234,11 @@ class Objective:
         for k, t, p in zip(new_keys, thrust, power):
             self._cache[k] = (float(t), float(p))
 
+    def is_cached(self, z) -> np.ndarray:
+        """``(k,)`` bool: which normalised points ``(k, 4)`` are already evaluated (free to ask)."""
+        cache = self._cache
+        return np.array([k in cache for k in self.keys(np.atleast_2d(z))], dtype=bool)
+
     def seed(self, z, thrust_n) -> None:
         """Enter known thrusts (N) of normalised positive-half points ``(k, 4)`` in the cache.
 

@@ -89,7 +89,14 @@ def walk(obj: Objective, x: np.ndarray, fx: float, d: np.ndarray, line_batch: in
             pts = pts[:first_out]  # the walk stops at pts[first_out] at the latest
             if not pts:
                 break
-        f = obj.evaluate(np.asarray(pts))
+        pts = np.asarray(pts)
+        # Already-evaluated points at the head of the line are read first (no call): the
+        # batch then holds only new points, and none past a cached point that fails.
+        cached = obj.is_cached(pts)
+        head = len(pts) if cached.all() else int(np.argmin(cached))
+        f = obj.evaluate(pts[:head]) if head else np.zeros(0)
+        if head < len(pts) and all(fi < fx - _IMPROVE for fi in f):
+            f = np.concatenate([f, obj.evaluate(pts[head:])])
         advanced = 0
         for yi, fi in zip(pts, f):
             if fi < fx - _IMPROVE:
