@@ -35,23 +35,36 @@ from finsim.surrogate.infer import MotorAngles50, onnxruntime_available  # noqa:
 
 BATCHES = (1, 8, 50, 500)
 SECTION = "## Forward models (LSTM inference)"
-READING = """Reading. Per gait and step the recurrence is one (batch x 107) @ (107 x 400) float32
-product plus the gate nonlinearities and the cell update; at batch 50 the product alone
-costs about 26 us per gait (50 steps x 26 us / 50 gaits, ~150 GFLOP/s on one core; in
-exploratory runs numpy/OpenBLAS, `F.linear`, a transposed layout and K = 128 padding were
-all slower) and the elementwise part about as much again. The lean path removes the
-per-call overheads (input projection, bias add, z-scoring, `nn.LSTM` dispatch, the
-motor model's rates and accelerations: motor angles cost ~4 us per gait at batch 50
-against ~23 us for `MotorModel.histories`), but the 40 us per gait at batch 50 would need
-a fused cell kernel (one compiled loop for the gates and the cell update). `torch.compile`
-of the cell was tried in an exploratory run (48 s to compile, and a slower step from
-per-call dispatch); numba or a C extension would add a build dependency, so they are not
-used. **Budget status: not met at batch 50** (~60 us against 40; the matrix product
-alone is 26), **borderline at batch 1** (`auto`, ~150-160 us against 150). At batch 1 the cost is per-step
-overhead, not arithmetic, and onnxruntime's fused LSTM kernel wins, so `auto` uses it
-below batch 16. Figures measured on the shared 2-core machine while other jobs ran
-(load average in the header line) are inflated; the minimum in brackets is the better
-guide to the cost on an idle core."""
+READING = """Reading. **Batch 1: met** (`auto` = `onnx`, ~131-135 us against 150). The onnx
+mean-thrust path runs a folded graph (z-scores in the weights, time-major input, the
+cycle mean before the head: one LSTM node, no transposes or normalisation nodes)
+through IOBinding on numpy buffers bound once per batch size; in the same run that cut
+the session call from ~112 to ~100 us at batch 1 and the whole call from ~158 to
+~134 us (batch 8: ~82 to ~69 us per gait). Of the remaining ~134 us, onnxruntime is
+~100 (50 steps at ~2 us), the motor angles ~20 and validation and copies ~15. Session
+options made no difference: onnxruntime already defaults to ORT_ENABLE_ALL and
+sequential execution, and one intra-op thread is set.
+
+With the folded graph onnxruntime is also the faster path up to batch ~100 (equal to
+lean there; lean wins at 200 and 500), so `auto` now uses it below batch 100 (was 16).
+
+**Batch 50: not met** (~54-58 us minimum against 40, `onnx` a few us under `lean`). Per gait
+and step the recurrence is one (batch x 107) @ (107 x 400) float32 product plus the
+gate nonlinearities and the cell update. The product alone costs ~26 us per gait
+(50 steps x 26 us / 50 gaits: 4.3 MFLOP per gait at ~165 GFLOP/s, about the AVX-512
+float32 peak of one core of this Xeon), and the motor angles ~4 us, so 30 of the 40 us
+go before any gate math. The gates and cell update cost ~30 us more as 6 torch ops per
+step, and onnxruntime's fused LSTM kernel is no faster in total. Meeting 40 would need
+the gate math at <= 10 us per gait: a compiled fused cell kernel (numba or a C
+extension would add a build dependency; `torch.compile` took 48 s to compile and ran a
+slower step). Lower precision (bf16/AMX) would break the 1e-5 parity. Tried and not
+kept, measured in the same run: one sigmoid over all four gates (g rows scaled by 2,
+tanh(a) = 2 sigmoid(2a) - 1) saved ~3 us per gait, inside the noise, and used up the
+1e-5 parity margin (1.0e-5 at batch 50); a feature-major layout (contiguous gate
+blocks) was no faster; numpy/OpenBLAS, `F.linear`, a transposed product and K = 128
+padding were slower in earlier runs. Figures measured while other jobs ran (load
+average in the header line) are inflated; the minimum in brackets is the better guide
+to the cost on an idle core."""
 DOC = Path(__file__).resolve().parents[1] / "docs" / "benchmarks.md"
 
 

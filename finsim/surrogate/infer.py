@@ -50,7 +50,7 @@ from finsim.surrogate.data import ZScore
 from finsim.surrogate.models import DNNThrust, LSTMThrust
 
 BACKENDS: Final = ("auto", "lean", "torch", "onnx")
-ONNX_BELOW: Final = 16  # "auto" uses onnxruntime for batches smaller than this
+ONNX_BELOW: Final = 100  # "auto" uses onnxruntime for batches smaller than this (folded graph: equal to lean near 100)
 
 
 def onnxruntime_available() -> bool:
