@@ -42,3 +42,15 @@ def test_no_sign_change_keeps_the_start():
     before = obj.z_start.copy()
     choose_start(obj)
     np.testing.assert_array_equal(obj.z_start, before)
+
+
+def test_gps_leaves_the_zero_amplitude_corner_where_hjps_stays():
+    # From the corner, -stroke and -pitch project back onto the corner (null moves) and
+    # +stroke or +pitch alone give no thrust: HJPS's poll fails at every mesh size. GPS's
+    # Algorithm 2 sums the real directions (+stroke, +pitch, ...) and finds thrust.
+    corner = np.array([0.0, 0.0, 1.25, 0.0])
+    model = SurfaceModel()
+    hj = make_searcher("hjps", model).search(0.8, corner, 0.99, 0.01)
+    gps = make_searcher("gps", model).search(0.8, corner, 0.99, 0.01)
+    assert hj.gait[0] == 0 and hj.gait[1] == 0 and hj.thrust_n == 0
+    assert gps.thrust_n > 0.4 and gps.loss < hj.loss

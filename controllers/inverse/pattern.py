@@ -19,7 +19,8 @@ current gait, and follow the paper's outline (Algorithm 1; Hooke and Jeeves 1961
 
 GPS adds the paper's Algorithm 2, **search upon failure**: after a failed poll, for each
 axis ``k`` the neighbour with the smaller loss gives the direction ``u_k`` (a mesh step)
-and the increase ``i_k >= 0``. The axes are sorted by ``i_k``; ``v`` starts as the sum
+and the increase ``i_k >= 0`` (a neighbour that projects back onto the current point,
+a bound in the way, is not a direction; an axis with two such is left out). The axes are sorted by ``i_k``; ``v`` starts as the sum
 of all ``u_k`` and the search moves along ``v`` while the loss improves; on failure the
 component with the highest ``i_k`` is dropped, until a move succeeds or ``v`` spans one
 axis (which the poll has tried). The three candidate first steps (4, 3 and 2 axes) are
@@ -185,7 +186,14 @@ class PatternSearcher(Searcher):
         inc = np.zeros(n_k)
         for k in range(n_k):
             a, b = 2 * k, 2 * k + 1
-            best = a if fp[a] <= fp[b] else b
+            # A neighbour that projects back onto x (a bound or line in the way) is no
+            # direction: its "increase" of 0 would win and Algorithm 2 would sum null
+            # moves (seen at the zero-amplitude corner, where -stroke and -pitch are null).
+            null_a, null_b = _same(poll[a], x), _same(poll[b], x)
+            if null_a and null_b:
+                u[k], inc[k] = 0.0, np.inf
+                continue
+            best = b if null_a else a if null_b else (a if fp[a] <= fp[b] else b)
             u[k] = poll[best] - x  # projected mesh step along axis k
             inc[k] = fp[best] - fx
         order = np.argsort(inc, kind="stable")  # ascending increase
