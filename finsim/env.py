@@ -102,9 +102,13 @@ import math
 from pathlib import Path
 from typing import Final
 
-import mujoco
-import numpy as np
-from dm_control import mujoco as dm_mujoco
+from finsim.glbackend import set_default_backend
+
+set_default_backend()  # before mujoco and dm_control read MUJOCO_GL
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+from dm_control import mujoco as dm_mujoco  # noqa: E402
 
 from finsim import gait as gait_mod
 from finsim import motor as motor_mod

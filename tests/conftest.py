@@ -1,18 +1,9 @@
-"""Test-session setup.
+"""Test-session setup: fix MuJoCo's GL backend before any test imports dm_control.
 
-MuJoCo and dm_control pick their OpenGL backend when first imported. Tests import
-``finsim.env`` (dm_control) in-process, so the backend is fixed here, before any test
-module imports it: OSMesa when Debian's libosmesa6 is present (CI installs it), else
-EGL when libEGL is, else left to dm_control. A value the user set wins.
+See :mod:`finsim.glbackend`: OSMesa when Debian's libosmesa6 is present (CI installs
+it), else EGL, else rendering disabled; a value the user set wins.
 """
 
-import ctypes.util
-import os
+from finsim.glbackend import set_default_backend
 
-if "MUJOCO_GL" not in os.environ:
-    if ctypes.util.find_library("OSMesa"):
-        os.environ["MUJOCO_GL"] = "osmesa"
-    elif ctypes.util.find_library("EGL"):
-        os.environ["MUJOCO_GL"] = "egl"
-if os.environ.get("MUJOCO_GL") in ("osmesa", "egl"):
-    os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
+set_default_backend()

@@ -1,0 +1,36 @@
+"""finsim.glbackend: a headless default for MUJOCO_GL that never overrides the user."""
+
+import ctypes.util
+
+from finsim import glbackend
+
+
+def _clean(monkeypatch):
+    for k in ("MUJOCO_GL", "PYOPENGL_PLATFORM", "DISPLAY", "WAYLAND_DISPLAY"):
+        monkeypatch.delenv(k, raising=False)
+
+
+def test_headless_default_follows_the_libraries_present(monkeypatch):
+    _clean(monkeypatch)
+    got = glbackend.set_default_backend()
+    expected = ("osmesa" if ctypes.util.find_library("OSMesa")
+                else "egl" if ctypes.util.find_library("EGL") else "disable")
+    assert got == expected
+    if expected != "disable":
+        import os
+        assert os.environ["PYOPENGL_PLATFORM"] == expected
+
+
+def test_no_library_means_rendering_disabled(monkeypatch):
+    _clean(monkeypatch)
+    monkeypatch.setattr(glbackend.ctypes.util, "find_library", lambda name: None)
+    assert glbackend.set_default_backend() == "disable"
+
+
+def test_user_choice_and_display_are_left_alone(monkeypatch):
+    _clean(monkeypatch)
+    monkeypatch.setenv("MUJOCO_GL", "egl")
+    assert glbackend.set_default_backend() == "egl"
+    _clean(monkeypatch)
+    monkeypatch.setenv("DISPLAY", ":0")
+    assert glbackend.set_default_backend() is None
