@@ -128,12 +128,13 @@ def add_config_defaults(parser: argparse.ArgumentParser, defaults: Mapping[str, 
 
 
 def resolve(args: argparse.Namespace, defaults: Mapping[str, Any],
-            getters: Mapping[str, Getter]) -> argparse.Namespace:
+            getters: Mapping[str, Getter], seeds: tuple[str, ...] = ()) -> argparse.Namespace:
     """A complete namespace: ``args``' flags, else ``args.config``'s keys, else ``defaults``.
 
     ``getters`` names the keys allowed in the file and validates each (see
     :func:`number`, :func:`integer`, ...). Works on a namespace from a parser without
-    :func:`add_config_defaults` too (every option then counts as given).
+    :func:`add_config_defaults` too (every option then counts as given). Each option
+    named in ``seeds`` must end up an integer >= 0 (``cliutil.check_seed``).
 
     Raises:
       FileNotFoundError: the config file does not exist.
@@ -147,4 +148,6 @@ def resolve(args: argparse.Namespace, defaults: Mapping[str, Any],
         for key in table:
             values[key] = getters[key](table, key, source)
     values.update(vars(args))  # what the command line gave
+    for name in seeds:
+        cliutil.check_seed(values[name], "--" + name.replace("_", "-"))
     return argparse.Namespace(**values)

@@ -117,6 +117,13 @@ def get_table(config: Mapping[str, Any], name: str, source=None,
     return dict(value)
 
 
+def _default(default: Any, key: str, table_name: str, source) -> Any:
+    """``default`` for a key the table lacks; ``ValueError`` if the key is required."""
+    if default is _MISSING:
+        raise ValueError(f"{_where(source, table_name)}: missing key {key!r}")
+    return default
+
+
 def get_number(table: Mapping[str, Any], key: str, table_name: str, default: Any = _MISSING,
                source=None, minimum: float | None = None, maximum: float | None = None,
                exclusive_minimum: bool = False) -> float:
@@ -125,9 +132,7 @@ def get_number(table: Mapping[str, Any], key: str, table_name: str, default: Any
     Raises ``ValueError`` naming the file, table, key, the value and the allowed range.
     """
     if key not in table:
-        if default is _MISSING:
-            raise ValueError(f"{_where(source, table_name)}: missing key {key!r}")
-        return default
+        return _default(default, key, table_name, source)
     value = table[key]
     where = f"{_where(source, table_name)}: {key} = {value!r}"
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
@@ -140,9 +145,7 @@ def get_int(table: Mapping[str, Any], key: str, table_name: str, default: Any = 
             source=None, minimum: int | None = None, maximum: int | None = None) -> int:
     """An integer ``table[key]`` within ``[minimum, maximum]``."""
     if key not in table:
-        if default is _MISSING:
-            raise ValueError(f"{_where(source, table_name)}: missing key {key!r}")
-        return default
+        return _default(default, key, table_name, source)
     value = table[key]
     where = f"{_where(source, table_name)}: {key} = {value!r}"
     if isinstance(value, bool) or not isinstance(value, int):
@@ -155,9 +158,7 @@ def get_str(table: Mapping[str, Any], key: str, table_name: str, default: Any = 
             source=None, choices: Sequence[str] | None = None) -> str:
     """A string ``table[key]``, one of ``choices`` when given."""
     if key not in table:
-        if default is _MISSING:
-            raise ValueError(f"{_where(source, table_name)}: missing key {key!r}")
-        return default
+        return _default(default, key, table_name, source)
     value = table[key]
     where = f"{_where(source, table_name)}: {key} = {value!r}"
     if not isinstance(value, str):
@@ -171,9 +172,7 @@ def get_list(table: Mapping[str, Any], key: str, table_name: str, default: Any =
              source=None, min_len: int = 1) -> list[Any]:
     """A list ``table[key]`` with at least ``min_len`` entries (a scalar becomes ``[x]``)."""
     if key not in table:
-        if default is _MISSING:
-            raise ValueError(f"{_where(source, table_name)}: missing key {key!r}")
-        return list(default)
+        return list(_default(default, key, table_name, source))
     value = table[key]
     if not isinstance(value, list):
         value = [value]

@@ -656,11 +656,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def options(args: argparse.Namespace) -> argparse.Namespace:
     """The run's options: flags, else ``--config`` keys, else :data:`CLI_DEFAULTS`."""
-    from finsim import cliconfig, cliutil
+    from finsim import cliconfig
 
-    opts = cliconfig.resolve(args, CLI_DEFAULTS, _cli_getters())
-    cliutil.check_seed(opts.seed)
-    return opts
+    return cliconfig.resolve(args, CLI_DEFAULTS, _cli_getters(), seeds=("seed",))
 
 
 def run(args: argparse.Namespace) -> int:

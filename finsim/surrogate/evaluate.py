@@ -215,12 +215,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def options(args: argparse.Namespace) -> argparse.Namespace:
     """The run's options: flags, else ``--config`` keys, else :data:`CLI_DEFAULTS`."""
-    from finsim import cliconfig, cliutil
+    from finsim import cliconfig
 
-    opts = cliconfig.resolve(args, CLI_DEFAULTS, _cli_getters())
-    cliutil.check_seed(opts.seed)
-    cliutil.check_seed(opts.data_seed, "--data-seed")
-    return opts
+    return cliconfig.resolve(args, CLI_DEFAULTS, _cli_getters(), seeds=("seed", "data_seed"))
 
 
 def _holdout_checkpoint(path: Path, kind: str, tank, seed: int, folder: Path, progress: bool) -> Path:
