@@ -471,9 +471,11 @@ def run_sweep(config: SweepConfig, out: str | os.PathLike, workers: int = 1,
     out.mkdir(parents=True, exist_ok=True)
     results = out / RESULTS_FILE
     existing = read_results(results, repair=resume)
-    if existing and not resume:
-        raise ValueError(f"{str(results)!r} already has {len(existing)} result(s); pass "
-                         "--resume to continue that sweep or choose another --out")
+    if not resume and results.exists() and results.stat().st_size > 0:
+        # Also a file holding only a cut-off first line: appending to it would glue the
+        # next row onto the fragment.
+        raise ValueError(f"{str(results)!r} already has {len(existing)} complete result(s); "
+                         "pass --resume to continue that sweep or choose another --out")
     done_ids = {r["id"] for r in existing}
     todo = [p for p in config.points if point_id(p) not in done_ids]
     if ray_address is not None:

@@ -357,3 +357,16 @@ def test_real_tiny_closed_loop_point(tmp_path):
 def test_bad_forward_model_name():
     with pytest.raises(ValueError, match="forward_model = 'lstmm'"):
         sweep.make_forward_model("lstmm")
+
+
+def test_a_cut_off_first_line_is_not_appended_to_without_resume(tmp_path, fake_module):
+    # A sweep killed during its first write leaves a fragment and no complete row.
+    out = tmp_path / "sweep"
+    out.mkdir()
+    (out / sweep.RESULTS_FILE).write_bytes(b'{"id": "abc", "sta')
+    with pytest.raises(ValueError, match="--resume"):
+        sweep.run_sweep(sweep.parse_config(grid_config()), out, workers=1, show_progress=False)
+    assert (out / sweep.RESULTS_FILE).read_bytes() == b'{"id": "abc", "sta'
+    rows = sweep.run_sweep(sweep.parse_config(grid_config()), out, workers=1, resume=True, show_progress=False)
+    on_disk = sweep.read_results(out / sweep.RESULTS_FILE)
+    assert len(rows) == 24 and strip(on_disk) == strip(rows)
