@@ -159,6 +159,20 @@ def test_checkpoint_round_trip_gives_same_predictions(lstm_ckpt, lstm_file, dnn_
                                   from_checkpoint(dnn_ckpt).mean_thrust_n(g))
 
 
+def test_interrupted_save_keeps_the_old_checkpoint(lstm_ckpt, lstm_file, monkeypatch):
+    before = lstm_file.read_bytes()
+
+    def dies_half_way(obj, fh):
+        fh.write(before[: len(before) // 2])
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(ckpt_mod.torch, "save", dies_half_way)
+    with pytest.raises(KeyboardInterrupt):
+        ckpt_mod.save(lstm_file, lstm_ckpt)
+    assert lstm_file.read_bytes() == before
+    assert [p.name for p in lstm_file.parent.iterdir() if p.suffix == ".tmp"] == []
+
+
 def test_corrupt_checkpoint_names_the_file(lstm_file):
     data = bytearray(lstm_file.read_bytes())
     lstm_file.write_bytes(bytes(data[: len(data) // 2]))

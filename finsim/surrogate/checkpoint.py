@@ -25,6 +25,8 @@ key                content
 
 from __future__ import annotations
 
+import os
+import tempfile
 import warnings
 from pathlib import Path
 from typing import Final
@@ -48,11 +50,25 @@ class DataMismatchWarning(UserWarning):
 
 
 def save(path, checkpoint: dict) -> Path:
-    """Write ``checkpoint`` (validated first) to ``path``; returns the path."""
+    """Write ``checkpoint`` (validated first) to ``path``; returns the path.
+
+    Atomic: the bytes go to a temporary file beside ``path``, are fsynced, and replace
+    ``path`` in one step, so an interrupted ``finsim train`` never leaves a truncated
+    checkpoint where a working one was (the shipped defaults are overwritten in place).
+    """
     path = Path(path)
     validate(checkpoint, path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    torch.save(checkpoint, path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            torch.save(checkpoint, fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
     return path
 
 
