@@ -174,6 +174,15 @@ class ClosedLoopConfig:
         for w in self.weights:
             if not (_is_number(w) and 0.0 <= w <= 1.0):
                 raise ValueError(f"ClosedLoopConfig.weights: w_t = {w!r} must be a number in [0, 1]")
+        # Each (searcher, w_t) run writes its own CSV, named with f"{w_t:g}": repeated
+        # names would make two runs write (or overwrite) one file.
+        if len(set(self.searchers)) != len(self.searchers):
+            raise ValueError(f"ClosedLoopConfig.searchers = {self.searchers!r}: a searcher is "
+                             "listed twice; list each once")
+        labels = [f"{w:g}" for w in self.weights]
+        if len(set(labels)) != len(labels):
+            raise ValueError(f"ClosedLoopConfig.weights = {self.weights!r}: two weights are equal "
+                             f"to 6 significant digits ({labels}); list each w_t once")
         if self.plant not in PLANTS:
             raise ValueError(f"ClosedLoopConfig.plant = {self.plant!r}: unknown plant; "
                              f"choose from {list(PLANTS)}")
@@ -248,6 +257,8 @@ def config_from_dict(data: dict[str, Any], source: str | os.PathLike | None = No
     The TOML layout: the scalar fields of :class:`ClosedLoopConfig` at the top level (or
     under ``[closed_loop]``), and the tables ``[pid]``, ``[kalman]``, ``[vehicle]`` with
     the fields of :class:`PIDConfig`, :class:`KalmanConfig`, :class:`PointMassVehicle`.
+    Setting ``position_noise_m`` (the plant's sensor) also sets the filter's
+    ``[kalman] position_noise_m`` unless that table gives its own.
     """
     where = f"config {str(source)!r}" if source is not None else "config"
     data = dict(data)
@@ -276,6 +287,14 @@ def config_from_dict(data: dict[str, Any], source: str | os.PathLike | None = No
         else:
             raise ValueError(f"{where}: unknown key {key!r}; allowed: "
                              f"{sorted(scalar | set(_TABLES) | {'closed_loop'})}")
+    noise_table = data.get("kalman") or {}
+    if "position_noise_m" in changes and "position_noise_m" not in noise_table:
+        # The filter's sensor noise follows the plant's unless [kalman] sets its own (a
+        # deliberate mismatch); the filter needs R > 0, so a noise-free sensor gets 1 mm.
+        kalman = changes.get("kalman", base.kalman)
+        noise = changes["position_noise_m"]
+        if _is_number(noise) and math.isfinite(noise) and noise >= 0:
+            changes["kalman"] = dataclasses.replace(kalman, position_noise_m=max(float(noise), 1e-3))
     return dataclasses.replace(base, **changes)
 
 

@@ -212,3 +212,23 @@ def test_sweep_point_uses_the_gains():
     assert out["n_cycles"] == 2 and out["searcher"] == "gps" and out["w_t"] == 1.0
     with pytest.raises(ValueError, match="unknown key"):
         cl.sweep_point({"kq": 1.0, "plant": "point-mass"})
+
+
+def test_sensor_noise_setting_reaches_the_kalman_filter():
+    from finsim.closed_loop import config_from_dict
+
+    cfg = config_from_dict({"position_noise_m": 0.2})
+    assert cfg.kalman.position_noise_m == 0.2
+    assert config_from_dict({"position_noise_m": 0.0}).kalman.position_noise_m == 1e-3
+    # A deliberate mismatch stays as written.
+    mis = config_from_dict({"position_noise_m": 0.2, "kalman": {"position_noise_m": 0.05}})
+    assert (mis.position_noise_m, mis.kalman.position_noise_m) == (0.2, 0.05)
+
+
+@pytest.mark.parametrize("bad", [{"weights": (0.95, 0.95)}, {"weights": (0.9, 0.9000001)},
+                                 {"searchers": ("gps", "gps")}])
+def test_repeated_runs_are_rejected_before_they_share_a_csv(bad):
+    from finsim.closed_loop import ClosedLoopConfig
+
+    with pytest.raises(ValueError, match="twice|equal"):
+        ClosedLoopConfig(**bad)
