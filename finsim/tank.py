@@ -359,6 +359,9 @@ def _load_npz(path: Path) -> TankData:
         npz = np.load(path, allow_pickle=False)
     except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
         raise TankDataError(f"{path}: not a readable .npz file ({exc})") from None
+    if not isinstance(npz, np.lib.npyio.NpzFile):  # a bare .npy array under a .npz name
+        raise TankDataError(f"{path}: holds a single array, not an .npz archive of the tank "
+                            f"schema {SCHEMA_VERSION} (arrays {_npz_required()})")
     with npz:
         def get(name, required=True):
             if name not in npz.files:
@@ -465,7 +468,7 @@ def write_csv(data: TankData, path) -> Path:
 
 def _load_csv(path: Path) -> TankData:
     try:
-        with open(path, newline="") as fh:
+        with open(path, newline="", encoding="utf-8-sig") as fh:  # -sig: spreadsheet BOM
             rows = list(csv.reader(fh))
     except (OSError, UnicodeDecodeError) as exc:
         raise TankDataError(f"{path}: cannot be read as CSV text ({exc})") from None
@@ -482,41 +485,53 @@ def _load_csv(path: Path) -> TankData:
                             f"{', '.join(CSV_REQUIRED + CSV_OPTIONAL)})")
     if len(set(header)) != len(header):
         raise TankDataError(f"{path}: duplicate CSV column in header {header}")
-    body = [r for r in rows[1:] if any(cell.strip() for cell in r)]
-    if not body:
+    numbered = [(k, r) for k, r in enumerate(rows[1:], start=2) if any(cell.strip() for cell in r)]
+    if not numbered:
         raise TankDataError(f"{path}: no data rows after the header")
+    lines = [k for k, _ in numbered]  # file line of each data row (blank lines skipped)
+    body = [r for _, r in numbered]
     cols = {}
     for j, name in enumerate(header):
         vals = np.empty(len(body))
         for i, r in enumerate(body):
             if len(r) != len(header):
-                raise TankDataError(f"{path}: line {i + 2} has {len(r)} fields, expected "
+                raise TankDataError(f"{path}: line {lines[i]} has {len(r)} fields, expected "
                                     f"{len(header)} ({','.join(header)})")
             try:
                 vals[i] = float(r[j])
             except ValueError:
-                raise TankDataError(f"{path}: line {i + 2}, column {name!r}: {r[j]!r} is not "
+                raise TankDataError(f"{path}: line {lines[i]}, column {name!r}: {r[j]!r} is not "
                                     "a number") from None
         if not np.all(np.isfinite(vals)):
             i = int(np.flatnonzero(~np.isfinite(vals))[0])
-            raise TankDataError(f"{path}: line {i + 2}, column {name!r}: {body[i][j]!r}; "
+            raise TankDataError(f"{path}: line {lines[i]}, column {name!r}: {body[i][j]!r}; "
                                 "expected a finite number")
         cols[name] = vals
     for name in ("gait_id", "cycle", "sample"):
         v = cols[name]
         if np.any(v != np.round(v)) or np.any(v < 0):
             i = int(np.flatnonzero((v != np.round(v)) | (v < 0))[0])
-            raise TankDataError(f"{path}: line {i + 2}, column {name!r} = {v[i]:g}; expected an "
+            raise TankDataError(f"{path}: line {lines[i]}, column {name!r} = {v[i]:g}; expected an "
                                 "integer >= 0")
     gid = cols["gait_id"].astype(np.int64)
     cyc = cols["cycle"].astype(np.int64)
     smp = cols["sample"].astype(np.int64)
     if smp.max() >= SAMPLES_PER_CYCLE:
         i = int(np.argmax(smp))
-        raise TankDataError(f"{path}: line {i + 2}, column 'sample' = {smp[i]}; expected "
+        raise TankDataError(f"{path}: line {lines[i]}, column 'sample' = {smp[i]}; expected "
                             f"0..{SAMPLES_PER_CYCLE - 1} ({SAMPLES_PER_CYCLE} samples per cycle)")
     ids, ginv = np.unique(gid, return_inverse=True)
     n, nc = len(ids), int(cyc.max()) + 1
+    # Before sizing arrays by nc: a mistyped huge 'cycle' would ask for gigabytes. Where
+    # most of the (gait, cycle, sample) grid is missing, say so here; smaller gaps get
+    # the precise message of the per-cycle checks below.
+    if n * nc * SAMPLES_PER_CYCLE > 4 * len(body):
+        i = int(np.argmax(cyc))
+        raise TankDataError(f"{path}: {len(body)} data rows for {n} gait_id(s) with cycles "
+                            f"0..{nc - 1} (largest 'cycle' = {cyc[i]} on line {lines[i]}); "
+                            f"expected {n} x {nc} x {SAMPLES_PER_CYCLE} = "
+                            f"{n * nc * SAMPLES_PER_CYCLE} rows, every gait with every cycle "
+                            f"and sample")
     # Gait columns must be constant within a gait_id.
     gaits = np.empty((n, 4))
     for j, name in enumerate(CSV_GAIT_COLUMNS):
@@ -527,7 +542,7 @@ def _load_csv(path: Path) -> TankData:
         bad = v != first[ginv]
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
-            raise TankDataError(f"{path}: line {i + 2}, column {name!r} = {v[i]:g} differs from "
+            raise TankDataError(f"{path}: line {lines[i]}, column {name!r} = {v[i]:g} differs from "
                                 f"{first[ginv[i]]:g} in an earlier row of gait_id {gid[i]}; "
                                 "expected one gait per gait_id")
         gaits[:, j] = first

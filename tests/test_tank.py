@@ -1,6 +1,7 @@
 """Virtual tank: generation, deterministic file, loaders and their errors."""
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -225,3 +226,31 @@ def test_cli_writes_file(tmp_path, monkeypatch):
     out = tmp_path / "cli.npz"
     assert cli.main(["tank", "--out", str(out), "--seed", "4", "--no-progress"]) == 0
     assert tank.load(out).seed == 4
+
+
+def test_loader_robustness(tmp_path):
+    """A .npy under a .npz name, a spreadsheet BOM, blank lines and a mistyped cycle."""
+    p = tmp_path / "x.npz"
+    with open(p, "wb") as fh:
+        np.save(fh, np.zeros(3))
+    with pytest.raises(tank.TankDataError, match="single array"):
+        tank.load(p)
+    example = Path(__file__).parent / "data" / "tank_example.csv"
+    text = example.read_text()
+    bom = tmp_path / "bom.csv"
+    bom.write_bytes(b"\xef\xbb\xbf" + text.encode())
+    np.testing.assert_array_equal(tank.load(bom).thrust_n, tank.load(example).thrust_n)
+    lines = text.splitlines()
+    blank = tmp_path / "blank.csv"
+    bad_line = lines[5].split(",")
+    bad_line[0] = "x"
+    blank.write_text("\n".join([lines[0], "", ""] + lines[1:5] + [",".join(bad_line)] + lines[6:]) + "\n")
+    with pytest.raises(tank.TankDataError, match=r"line 8, column 'gait_id'"):  # 6 + 2 blank lines
+        tank.load(blank)
+    huge = tmp_path / "huge.csv"
+    cells = lines[1].split(",")
+    header = lines[0].split(",")
+    cells[header.index("cycle")] = "100000000"
+    huge.write_text("\n".join([lines[0], ",".join(cells)] + lines[2:]) + "\n")
+    with pytest.raises(tank.TankDataError, match=r"largest 'cycle' = 100000000 on line 2"):
+        tank.load(huge)
