@@ -225,11 +225,12 @@ class Objective:
             self.n_calls += 1
         else:
             power = np.full(len(new_rows), np.nan)
-        if thrust.shape[0] != len(new_rows):
-            raise ValueError(
-                f"forward_model.mean_thrust_n returned {thrust.shape[0]} values for "
-                f"{len(new_rows)} gaits"
-            )
+        for name, out in (("mean_thrust_n", thrust), ("mean_power_w", power)):
+            if out.shape[0] != len(new_rows):
+                raise ValueError(
+                    f"forward_model.{name} returned {out.shape[0]} values for "
+                    f"{len(new_rows)} gaits"
+                )
         self.n_evals += len(new_rows)
         for k, t, p in zip(new_keys, thrust, power):
             self._cache[k] = (float(t), float(p))
