@@ -321,6 +321,14 @@ class CycleObservation:
                                self.fin_angles_rad])
 
 
+def _one_gait(gait) -> np.ndarray:
+    """One gait inside the gait bounds as ``(1, 4)`` (``ValueError`` naming field and bound)."""
+    g = gait_mod.check_gaits(gait, name="gait")
+    if g.shape[0] != 1:
+        raise ValueError(f"gait: expected one gait (4,), got {g.shape[0]}")
+    return g
+
+
 class UUVEnv:
     """Flapping-fin UUV in MuJoCo; :meth:`step` takes one gait and runs one cycle.
 
@@ -438,9 +446,10 @@ class UUVEnv:
         Columns stroke_left, pitch_left, stroke_right, pitch_right; row ``k`` is the
         command at step ``k`` (the history at time ``k dt + tau``).
         """
-        g = gait_mod.check_gaits(gait, name="gait")
-        if g.shape[0] != 1:
-            raise ValueError(f"gait: expected one gait (4,), got {g.shape[0]}")
+        return self._fin_commands(_one_gait(gait))
+
+    def _fin_commands(self, g: np.ndarray) -> np.ndarray:
+        """:meth:`fin_commands_rad` of an already validated ``(1, 4)`` gait."""
         pos, sign = gait_mod.fold(g)
         n = self.config.steps_per_cycle(g[0, 2])
         period_s = n * self.config.physics_dt_s
@@ -462,10 +471,8 @@ class UUVEnv:
           PhysicsDivergedError: non-finite state or a MuJoCo warning during the cycle.
         """
         cfg = self.config
-        g = gait_mod.check_gaits(gait, name="gait")
-        if g.shape[0] != 1:
-            raise ValueError(f"gait: expected one gait (4,), got {g.shape[0]}")
-        fins = self.fin_commands_rad(g)  # (n, 4)
+        g = _one_gait(gait)
+        fins = self._fin_commands(g)  # (n, 4)
         n = fins.shape[0]
         table = np.zeros((n, 6))
         table[:, :4] = fins
