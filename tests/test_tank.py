@@ -146,6 +146,14 @@ def _csv_lines(small, tmp_path):
     return tank.write_csv(small, tmp_path / "src.csv").read_text().splitlines()
 
 
+def with_cell(lines, row, column, value):
+    """CSV ``lines`` with the cell ``column`` of line index ``row`` set to ``value``."""
+    header = lines[0].split(",")
+    cells = lines[row].split(",")
+    cells[header.index(column)] = value
+    return lines[:row] + [",".join(cells)] + lines[row + 1:]
+
+
 def test_csv_errors_name_file_and_field(small, tmp_path):
     lines = _csv_lines(small, tmp_path)
     header = lines[0].split(",")
@@ -163,27 +171,18 @@ def test_csv_errors_name_file_and_field(small, tmp_path):
         tank.load(p)
     assert str(p) in str(info.value)
     # inconsistent gait within a gait_id
-    rows = list(lines)
-    cells = rows[5].split(",")
-    cells[header.index("flap_freq_hz")] = "1.5"
-    rows[5] = ",".join(cells)
+    rows = with_cell(lines, 5, "flap_freq_hz", "1.5")
     with pytest.raises(tank.TankDataError, match=r"line 6, column 'flap_freq_hz' = 1.5 differs"):
         tank.load(write("inconsistent.csv", rows))
     # wrong sample count: drop one sample
     with pytest.raises(tank.TankDataError, match=r"cycle 0 has 49 samples .* expected 50"):
         tank.load(write("short.csv", lines[:10] + lines[11:]))
     # sample index out of range
-    rows = list(lines)
-    cells = rows[3].split(",")
-    cells[header.index("sample")] = "50"
-    rows[3] = ",".join(cells)
+    rows = with_cell(lines, 3, "sample", "50")
     with pytest.raises(tank.TankDataError, match=r"column 'sample' = 50; expected 0..49"):
         tank.load(write("range.csv", rows))
     # a non-number and an unknown column
-    rows = list(lines)
-    cells = rows[2].split(",")
-    cells[header.index("thrust_n")] = "abc"
-    rows[2] = ",".join(cells)
+    rows = with_cell(lines, 2, "thrust_n", "abc")
     with pytest.raises(tank.TankDataError, match=r"line 3, column 'thrust_n': 'abc' is not a number"):
         tank.load(write("nan.csv", rows))
     with pytest.raises(tank.TankDataError, match=r"unknown CSV column 'torque'"):
@@ -242,15 +241,11 @@ def test_loader_robustness(tmp_path):
     np.testing.assert_array_equal(tank.load(bom).thrust_n, tank.load(example).thrust_n)
     lines = text.splitlines()
     blank = tmp_path / "blank.csv"
-    bad_line = lines[5].split(",")
-    bad_line[0] = "x"
-    blank.write_text("\n".join([lines[0], "", ""] + lines[1:5] + [",".join(bad_line)] + lines[6:]) + "\n")
+    bad = with_cell(lines, 5, "gait_id", "x")
+    blank.write_text("\n".join([bad[0], "", ""] + bad[1:]) + "\n")
     with pytest.raises(tank.TankDataError, match=r"line 8, column 'gait_id'"):  # 6 + 2 blank lines
         tank.load(blank)
     huge = tmp_path / "huge.csv"
-    cells = lines[1].split(",")
-    header = lines[0].split(",")
-    cells[header.index("cycle")] = "100000000"
-    huge.write_text("\n".join([lines[0], ",".join(cells)] + lines[2:]) + "\n")
+    huge.write_text("\n".join(with_cell(lines, 1, "cycle", "100000000")) + "\n")
     with pytest.raises(tank.TankDataError, match=r"largest 'cycle' = 100000000 on line 2"):
         tank.load(huge)
