@@ -29,10 +29,10 @@ least-squares straight-line fit of the samples (tested).
 from __future__ import annotations
 
 import dataclasses
-import math
 
 import numpy as np
 from filterpy.kalman import KalmanFilter
+from finsim.checks import check_number_fields
 
 
 @dataclasses.dataclass(frozen=True)
@@ -50,10 +50,7 @@ class KalmanConfig:
     initial_velocity_std_m_s: float = 0.1  # prior standard deviation of the velocity, m/s
 
     def __post_init__(self):
-        for f in dataclasses.fields(self):
-            v = getattr(self, f.name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-                raise ValueError(f"KalmanConfig.{f.name} = {v!r}: must be a finite number >= 0")
+        check_number_fields(self)
         if self.position_noise_m <= 0:
             raise ValueError(
                 f"KalmanConfig.position_noise_m = {self.position_noise_m!r}: must be > 0 "

@@ -56,7 +56,6 @@ import csv
 import dataclasses
 import math
 import os
-import sys
 import time
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
@@ -67,6 +66,7 @@ import numpy as np
 from controllers.estimation import KalmanConfig, PositionKalman
 from controllers.pid import PID, PIDConfig
 from finsim import gait as gait_mod
+from finsim.checks import check_number_fields
 
 CSV_COLUMNS: Final = (
     "cycle", "time_s", "target_m", "position_m", "estimate_m", "thrust_request_n",
@@ -109,10 +109,7 @@ class PointMassVehicle:
     drag_quadratic_n_s2_m2: float = 1.767  # quadratic drag coefficient c2, N/(m/s)^2
 
     def __post_init__(self):
-        for f in dataclasses.fields(self):
-            v = getattr(self, f.name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-                raise ValueError(f"PointMassVehicle.{f.name} = {v!r}: must be a finite number >= 0")
+        check_number_fields(self)
         if self.effective_mass_kg <= 0:
             raise ValueError(f"PointMassVehicle.effective_mass_kg = {self.effective_mass_kg!r}: must be > 0")
 

@@ -45,6 +45,7 @@ from typing import Final
 import numpy as np
 
 from finsim import gait as gait_mod
+from finsim.checks import check_number_fields
 
 SETPOINTS_PER_CYCLE: Final = 16
 SUBSTEPS_PER_SETPOINT: Final = 16
@@ -64,10 +65,7 @@ class ServoLimits:
     max_acc_deg_s2: float  # maximum angular acceleration, deg/s^2
 
     def __post_init__(self):
-        for f in dataclasses.fields(self):
-            v = getattr(self, f.name)
-            if not (np.isfinite(v) and v > 0):
-                raise ValueError(f"ServoLimits.{f.name} = {v!r}: must be a finite number > 0")
+        check_number_fields(self, positive=True)
 
 
 # Fitted by scripts/fit_motor.py (see docs/motor.md for the fit table).
