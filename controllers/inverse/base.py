@@ -116,6 +116,9 @@ def choose_start(obj: Objective) -> None:
     evaluated in one batched call and the search starts from the one with the lower
     loss; with no sign change nothing happens.
     """
+    current_sign = -1.0 if (obj.current[0] < 0 or obj.current[1] < 0) else 1.0
+    if current_sign == obj.sign:  # no reversal: the hot path pays nothing more
+        return
     folded = gait_mod.fold(obj.current[None])[0]
     z_alt = project_z(gait_mod.to_normalised(folded))[0]
     if np.allclose(z_alt, obj.z_start):
