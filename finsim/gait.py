@@ -23,6 +23,18 @@ Sign convention (a finsim choice, the paper is silent):
   with one amplitude positive and the other negative is not a gait of either half
   and is rejected.
 
+Motor space (finsim's reading of a reversal; the paper is silent, docs/conventions.md):
+  the plants realise a reverse gait ``(-s, -p, f, -o)`` as the positive gait
+  ``(s, p, f, o)`` with the fin turned about its pitch axis, i.e. with the pitch
+  history negated and stroke, frequency and offset kept. That is the *motor command*
+  ``(s, -p, f, o)``: stroke amplitude ``>= 0``, signed pitch amplitude, frequency and
+  offset as commanded. :func:`to_motor` and :func:`from_motor` convert; in motor
+  space the two halves are one connected box (``MOTOR_LOWER..MOTOR_UPPER``) in which
+  the sign of the pitch amplitude carries the sign of the thrust, and the kinematic
+  loss is measured there, so a reversal costs what the servos actually move (the pitch
+  flip ``p + p'``), not a trip through the zero-amplitude corner. Within one half the
+  motor-space distance equals the paper's.
+
 Normalised space and kinematic loss (paper Eq. 3):
   each kinematic is divided by an *equivalent step size* ``s_i``; in the normalised
   space the Euclidean distance is the kinematic smoothness loss. The paper leaves
@@ -53,6 +65,11 @@ OFFSETS_CYCLES: Final = (-0.0625, 0.0, 0.0625, 0.125)
 # Bounds of the positive half of gait space: the domain of the experimental data.
 LOWER: Final = np.array([0.0, 0.0, 0.75, -0.0625])
 UPPER: Final = np.array([55.0, 55.0, 2.0, 0.125])
+
+# Bounds of motor space (both halves in one box; see module docstring): stroke >= 0,
+# pitch signed, frequency and offset as in the positive half.
+MOTOR_LOWER: Final = np.array([0.0, -55.0, 0.75, -0.0625])
+MOTOR_UPPER: Final = np.array([55.0, 55.0, 2.0, 0.125])
 
 # Equivalent step sizes s_i (see module docstring for the choice).
 STEP_SIZES: Final = np.array([5.0, 5.0, 0.125, 0.025])
@@ -232,6 +249,68 @@ def project_to_domain(gaits) -> np.ndarray:
     return g
 
 
+def to_motor(gaits) -> np.ndarray:
+    """Motor commands ``(n, 4)`` of gaits of either half: ``(-s, -p, f, -o) -> (s, -p, f, o)``.
+
+    A positive gait is its own motor command. A reverse gait keeps its (negative) pitch
+    amplitude and takes the stroke amplitude and offset of its folded form: the fin is
+    turned, the stroke servo does what it does for forward thrust.
+
+    Raises:
+      ValueError: a gait with amplitudes of opposite signs (:func:`thrust_sign`).
+    """
+    g = as_gaits(gaits)
+    neg = thrust_sign(g) < 0
+    m = g.copy()
+    m[neg, 0] = -g[neg, 0]
+    m[neg, 3] = -g[neg, 3]
+    return m + 0.0
+
+
+def from_motor(motor) -> np.ndarray:
+    """Gaits in the paper's notation ``(n, 4)`` from motor commands (inverse of :func:`to_motor`).
+
+    A command with ``pitch < 0`` is the reverse gait ``(-s, p, f, -o)``; ``pitch >= 0``
+    is a positive gait (a zero pitch amplitude counts as positive, as in
+    :func:`thrust_sign`).
+
+    Raises:
+      ValueError: a negative stroke amplitude (motor commands have ``stroke >= 0``).
+    """
+    m = as_gaits(motor, "motor")
+    bad = m[:, 0] < -_TOL
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise ValueError(f"motor[{i}]: stroke_amp_deg = {m[i, 0]:g} deg; a motor command has "
+                         "stroke_amp_deg >= 0 (the pitch sign carries the thrust sign)")
+    neg = m[:, 1] < 0
+    g = m.copy()
+    g[neg, 0] = -m[neg, 0]
+    g[neg, 3] = -m[neg, 3]
+    return g + 0.0
+
+
+def motor_sign(motor) -> np.ndarray:
+    """Thrust sign ``(n,)`` of motor commands: ``-1`` where ``pitch < 0``, else ``+1``."""
+    m = np.atleast_2d(np.asarray(motor, dtype=float))
+    return np.where(m[:, 1] < 0, -1.0, 1.0)
+
+
+def project_motor(motor) -> np.ndarray:
+    """Project motor commands ``(n, 4)`` onto motor space: bounds, then attainability lines.
+
+    The motor-space counterpart of :func:`project_to_domain`: clip to
+    ``MOTOR_LOWER..MOTOR_UPPER``, then shorten each amplitude (keeping the pitch sign)
+    to its attainability line at the clipped frequency.
+    """
+    m = np.clip(np.atleast_2d(np.asarray(motor, dtype=float)), MOTOR_LOWER, MOTOR_UPPER)
+    ff = m[:, 2]
+    m[:, 0] = np.minimum(m[:, 0], STROKE_LINE_DEG[0] - STROKE_LINE_DEG[1] * ff)
+    p_max = PITCH_LINE_DEG[0] - PITCH_LINE_DEG[1] * ff
+    m[:, 1] = np.clip(m[:, 1], -p_max, p_max)
+    return m
+
+
 def to_normalised(gaits, step_sizes=STEP_SIZES) -> np.ndarray:
     """Gaits in step-size units, ``(n, 4)``: ``z_i = x_i / s_i``."""
     return as_gaits(gaits) / np.asarray(step_sizes, dtype=float)
@@ -246,9 +325,16 @@ def kinematic_loss(current, proposed, step_sizes=STEP_SIZES) -> np.ndarray:
     """Kinematic smoothness loss (paper Eq. 3), shape ``(n,)``, dimensionless.
 
     ``L_k = sqrt(sum_i ((y_i - x_i) / s_i)^2)`` between the current gait ``x`` (one
-    ``(4,)`` row, broadcast, or ``(n, 4)``) and the proposed gaits ``y`` ``(n, 4)``.
+    ``(4,)`` row, broadcast, or ``(n, 4)``) and the proposed gaits ``y`` ``(n, 4)``,
+    measured between their motor commands (:func:`to_motor`). Within one half this is
+    the paper's distance; across halves it is what the servos move: from ``(s, p, f, o)``
+    to the reverse gait ``(-s', -p', f', -o')`` the steps are ``|s - s'|``, ``p + p'``,
+    ``|f - f'|`` and ``|o - o'|`` (a pure pitch flip costs ``2 p / s_pitch``).
+
+    Raises:
+      ValueError: a gait with amplitudes of opposite signs.
     """
-    x = as_gaits(current, "current")
-    y = as_gaits(proposed, "proposed")
+    x = to_motor(as_gaits(current, "current"))
+    y = to_motor(as_gaits(proposed, "proposed"))
     d = (y - x) / np.asarray(step_sizes, dtype=float)
     return np.sqrt(np.sum(d * d, axis=1))

@@ -103,3 +103,32 @@ def test_normalised_round_trip_and_projection():
     assert gait.in_domain(p).all()
     inside = gait.in_domain(a)
     np.testing.assert_array_equal(gait.project_to_domain(a[inside]), a[inside])
+
+
+def test_motor_space_round_trip_and_reverse_gait_is_a_pitch_flip():
+    rng = np.random.default_rng(3)
+    pos = gait.LOWER + rng.random((30, 4)) * (gait.UPPER - gait.LOWER)
+    both = np.vstack([pos, gait.mirror(pos)])
+    m = gait.to_motor(both)
+    assert np.all(m[:, 0] >= 0)
+    np.testing.assert_array_equal(gait.from_motor(m), both + 0.0)
+    # the reverse gait (-s, -p, f, -o) is the command (s, -p, f, o)
+    np.testing.assert_array_equal(m[30:, [0, 2, 3]], pos[:, [0, 2, 3]])
+    np.testing.assert_array_equal(m[30:, 1], -pos[:, 1])
+    np.testing.assert_array_equal(gait.motor_sign(m), np.r_[np.ones(30), -np.where(pos[:, 1] > 0, 1, -1)])
+    with pytest.raises(ValueError, match="stroke_amp_deg = -1"):
+        gait.from_motor([-1.0, 5.0, 1.0, 0.0])
+
+
+def test_kinematic_loss_across_halves_is_measured_between_motor_commands():
+    x = np.array([[40.0, 30.0, 1.25, 0.0625]])
+    y = np.array([[-35.0, -20.0, 1.5, -0.05]])  # reverse gait, command (35, -20, 1.5, 0.05)
+    want = np.sqrt((5 / 5.0) ** 2 + (50 / 5.0) ** 2 + (0.25 / 0.125) ** 2 + (0.0125 / 0.025) ** 2)
+    assert gait.kinematic_loss(x, y)[0] == pytest.approx(want, rel=1e-12)
+
+
+def test_project_motor_keeps_pitch_sign_and_reaches_the_lines():
+    m = gait.project_motor([[70.0, -70.0, 2.0, 0.3], [10.0, 60.0, 0.5, -1.0]])
+    np.testing.assert_allclose(m[0], [97 - 60, -(75 - 52), 2.0, 0.125])
+    np.testing.assert_allclose(m[1], [10.0, 55.0, 0.75, -0.0625])
+    assert gait.in_domain(gait.fold(gait.from_motor(m))[0]).all()

@@ -1,8 +1,9 @@
 """Requests that reverse the thrust direction (the closed loop's braking cycles).
 
-The surface of ``test_inverse.SurfaceModel`` has no thrust along either amplitude axis
-alone, like the real fin; a search that started at the zero-amplitude corner would
-see no change from any one-coordinate poll.
+Reversals are priced and searched in motor space (``finsim.gait.to_motor``): the reverse
+gait ``(-s, -p, f, -o)`` is the command ``(s, -p, f, o)``, so the cheapest reversal is a
+pitch flip. The surface of ``test_inverse.SurfaceModel`` has no thrust along either
+amplitude axis alone, like the real fin, and is odd in the pitch amplitude.
 """
 
 from __future__ import annotations
@@ -11,42 +12,79 @@ import numpy as np
 import pytest
 
 from controllers.inverse import make_searcher
-from controllers.inverse.base import choose_start
 from controllers.inverse.loss import Objective
+from finsim import gait as gait_mod
 from test_inverse import SurfaceModel, true_thrust
 
-CURRENT = np.array([40.0, 30.0, 1.25, 0.0625])  # a forward gait, thrust ~ +1.2 N
+CURRENT = np.array([40.0, 30.0, 1.25, 0.0625])  # a forward gait, thrust ~ +0.69 N
+FULL = np.array([46.0, 34.0, 1.5, 0.0625])  # thrust ~ +1.19 N, the PID's saturated request
+STEPS = gait_mod.STEP_SIZES
+
+
+def test_start_gaits_give_the_documented_thrust():
+    assert true_thrust(CURRENT) == pytest.approx(0.69, abs=0.01)
+    assert true_thrust(FULL) == pytest.approx(1.19, abs=0.01)
+
+
+def test_pitch_flip_costs_twice_the_pitch_amplitude_in_steps():
+    # Closed form: the mirror of (s, p, f, o) is the command (s, -p, f, o), L_k = 2 p / s_p.
+    rev = gait_mod.mirror(CURRENT)
+    assert gait_mod.kinematic_loss(CURRENT, rev)[0] == pytest.approx(2 * 30.0 / STEPS[1], rel=1e-12)
+    # The paper-space distance (through the zero-amplitude corner) would be larger.
+    paper = np.linalg.norm((rev[0] - CURRENT) / STEPS)
+    assert paper == pytest.approx(np.sqrt(16.0**2 + 12.0**2 + 5.0**2), rel=1e-12)
+    assert gait_mod.kinematic_loss(CURRENT, rev)[0] < paper
+
+
+def test_objective_prices_the_reversal_as_the_pitch_flip():
+    t0 = true_thrust(CURRENT)
+    obj = Objective(SurfaceModel(), -t0, CURRENT, 0.95, 0.05)
+    # Every search starts at the current command itself: no corner, no fold.
+    np.testing.assert_allclose(obj.z_start, CURRENT / STEPS)
+    flip = gait_mod.to_normalised(gait_mod.to_motor(gait_mod.mirror(CURRENT)))
+    loss, thrust, lt, lk, _ = obj.terms(flip)
+    assert thrust[0] == pytest.approx(-t0, rel=1e-12)  # the paper's -T symmetry
+    assert lt[0] == pytest.approx(0.0, abs=1e-12)
+    assert lk[0] == pytest.approx(12.0, rel=1e-12)
+    assert loss[0] == pytest.approx(0.05 * 12.0, rel=1e-12)
+    r = obj.result(flip[0], "test")
+    np.testing.assert_allclose(r.gait, gait_mod.mirror(CURRENT)[0])
 
 
 @pytest.mark.parametrize("name", ["mc", "hjps", "gps", "map"])
-@pytest.mark.parametrize("target_n", [-0.4, -0.8])
+@pytest.mark.parametrize("target_n", [-0.4, -0.8, -1.2])
 def test_thrust_only_reversal_reaches_the_target(name, target_n):
     s = make_searcher(name, SurfaceModel())
     r = s.search(target_n, CURRENT, 1.0, 0.0, rng=np.random.default_rng(0))
     assert r.gait[0] <= 0 and r.gait[1] <= 0
-    tol = 0.05 if name == "mc" else 0.01
+    # MC samples a ball of 10 d_t steps around the current command: the pitch flip is
+    # 12 steps long, so few of its 50 samples land near the target (no local refinement).
+    tol = 0.25 if name == "mc" else 0.01
     assert abs(true_thrust(r.gait) - target_n) < tol
 
 
-def test_reversal_starts_from_the_folded_current_gait_when_it_is_better():
-    obj = Objective(SurfaceModel(), -0.8, CURRENT, 1.0, 0.0)
-    corner = obj.z_start.copy()
-    assert corner[0] == 0 and corner[1] == 0  # the projection of the mirrored gait
-    choose_start(obj)
-    # Thrust-only: the folded current gait (|T| ~ 1.2 N, loss ~0.4) beats the corner (0.8).
-    np.testing.assert_allclose(obj.z_start, CURRENT / np.array([5.0, 5.0, 0.125, 0.025]))
-
-
-def test_no_sign_change_keeps_the_start():
-    obj = Objective(SurfaceModel(), 0.8, CURRENT, 0.95, 0.05)
-    before = obj.z_start.copy()
-    choose_start(obj)
-    np.testing.assert_array_equal(obj.z_start, before)
+# Powell is left out: its first line minimisation runs along the stroke axis and stops
+# at stroke 0 (zero thrust, lower loss), where no pitch move has thrust: a property of
+# the peer method, reported in docs/benchmarks.md, not of the motor-space objective.
+@pytest.mark.parametrize("name", ["mc", "hjps", "gps", "map", "nelder-mead"])
+@pytest.mark.parametrize("w_t", [0.9, 0.95])
+def test_weighted_full_reversal_leaves_no_stall(name, w_t):
+    # +1.2 N -> -1.2 N: the answer must reverse the thrust (the old rule answered ~0 N).
+    opts = {"max_evals": 100} if name == "nelder-mead" else {}
+    s = make_searcher(name, SurfaceModel(), **opts)
+    r = s.search(-1.2, FULL, w_t, 1.0 - w_t, rng=np.random.default_rng(1))
+    assert r.thrust_n < -0.9
+    assert r.gait[0] <= 0 and r.gait[1] <= 0
+    assert r.thrust_n == pytest.approx(true_thrust(r.gait), abs=1e-12)
+    # Never dearer than the plain pitch flip of the current gait, which gives -1.19 N.
+    flip = gait_mod.mirror(FULL)
+    flip_loss = w_t * abs(-1.2 - true_thrust(flip)) + (1 - w_t) * gait_mod.kinematic_loss(FULL, flip)[0]
+    assert r.loss <= flip_loss + 0.3
 
 
 def test_gps_leaves_the_zero_amplitude_corner_where_hjps_stays():
-    # From the corner, -stroke and -pitch project back onto the corner (null moves) and
-    # +stroke or +pitch alone give no thrust: HJPS's poll fails at every mesh size. GPS's
+    # From the corner, -stroke projects back onto the corner (a null move) and +stroke or
+    # +-pitch alone give no thrust: HJPS's poll fails at every mesh size. GPS's
     # Algorithm 2 sums the real directions (+stroke, +pitch, ...) and finds thrust.
     corner = np.array([0.0, 0.0, 1.25, 0.0])
     model = SurfaceModel()

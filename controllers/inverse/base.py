@@ -9,8 +9,7 @@ import math
 
 import numpy as np
 
-from controllers.inverse.loss import Objective, SearchResult, project_z
-from finsim import gait as gait_mod
+from controllers.inverse.loss import Objective, SearchResult
 
 
 def check_positive(name: str, value, integer: bool = False, allow_zero: bool = False):
@@ -36,10 +35,11 @@ def check_positive(name: str, value, integer: bool = False, allow_zero: bool = F
 class Searcher:
     """Base of every searcher: ``search(target_thrust_n, current_gait, w_t, w_k, w_e, rng)``.
 
-    Subclasses implement ``_run(objective, rng) -> (z_best (4,), n_iterations)`` in the
-    normalised positive half (see :class:`controllers.inverse.loss.Objective`); the base
-    validates the inputs, handles the symmetry and guarantees that the answer is never
-    worse than the start (the projected current gait), which is always evaluated.
+    Subclasses implement ``_run(objective, rng) -> (z_best (4,), n_iterations)`` in
+    normalised motor space (see :class:`controllers.inverse.loss.Objective`: one box for
+    both thrust signs, the pitch sign carrying the sign); the base validates the inputs
+    and guarantees that the answer is never worse than the start (the projected current
+    motor command), which is always evaluated.
 
     Common options (keyword arguments of ``make_searcher``):
       max_evals: evaluation budget per search (distinct gaits), int > 0.
@@ -91,7 +91,6 @@ class Searcher:
             rng = np.random.default_rng(self.seed)
         elif not isinstance(rng, np.random.Generator):
             raise ValueError(f"rng = {rng!r} must be a numpy.random.Generator or None")
-        choose_start(obj)
         z_best, n_iter = self._run(obj, rng)
         z_best = np.asarray(z_best, dtype=float).reshape(4)
         f_start = obj.evaluate(obj.z_start[None])[0]  # every searcher has evaluated it
@@ -101,28 +100,3 @@ class Searcher:
 
     def _run(self, obj: Objective, rng: np.random.Generator):
         raise NotImplementedError(f"{type(self).__name__} must implement _run")
-
-
-def choose_start(obj: Objective) -> None:
-    """Pick the start of a search that reverses the thrust direction.
-
-    When the request's sign differs from the current gait's half, the working frame
-    holds the *mirrored* current gait, whose projection onto the positive domain is
-    the zero-amplitude corner ``(0, 0, f, o)``. Thrust there needs stroke and pitch
-    together, so every one-coordinate poll sees no change and a pattern search stalls
-    (found in the closed loop: HJPS and GPS stayed at 0 N for the rest of a run).
-    The other natural start is the current gait's own shape in the new half (the
-    folded current gait: "keep the kinematics, turn the fin round"). Both are
-    evaluated in one batched call and the search starts from the one with the lower
-    loss; with no sign change nothing happens.
-    """
-    current_sign = -1.0 if (obj.current[0] < 0 or obj.current[1] < 0) else 1.0
-    if current_sign == obj.sign:  # no reversal: the hot path pays nothing more
-        return
-    folded = gait_mod.fold(obj.current[None])[0]
-    z_alt = project_z(gait_mod.to_normalised(folded))[0]
-    if np.allclose(z_alt, obj.z_start):
-        return
-    losses = obj.evaluate(np.vstack([obj.z_start, z_alt]))
-    if losses[1] < losses[0]:
-        obj.z_start = z_alt

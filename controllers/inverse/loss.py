@@ -23,17 +23,24 @@ Efficiency loss (the paper defines propulsive efficiency ``eta = T U / P`` but s
 A non-zero ``w_e`` needs a forward model with ``mean_power_w``; otherwise
 :class:`Objective` raises ``ValueError`` saying so.
 
-Symmetry (``finsim.gait.mirror``): every search runs on the positive half. For a target
-``T < 0`` the objective works with target ``-T`` and the mirrored current gait, and
-:meth:`Objective.result` mirrors the answer back. The kinematic loss is invariant under
-mirroring, so this is exact. ``T = 0`` keeps the current gait's half.
+Search space (finsim's choice, ``docs/inverse.md``): every search runs in the
+normalised *motor space* (``finsim.gait.to_motor``): stroke amplitude ``>= 0``, signed
+pitch amplitude, frequency, offset, all in step sizes. A reverse gait of the paper,
+``(-s, -p, f, -o)``, is the motor command ``(s, -p, f, o)`` that the plants execute (fin
+turned, pitch history negated), so both halves form one connected box in which the pitch
+sign carries the thrust sign. The forward model is still asked for positive-half gaits
+only and the paper's symmetry gives the thrust of the other half: ``T(s, -p, f, o) =
+-T(s, p, f, o)`` in motor coordinates. ``L_k`` is measured in motor space from the
+actual current gait, so a reversal costs the pitch flip, and every search starts at the
+projected current motor command, whatever the sign of the request.
+:meth:`Objective.result` returns the answer in the paper's notation.
 
-Domain: searchers *project* candidates (``finsim.gait.project_to_domain``: clip to the
+Domain: searchers *project* candidates (``finsim.gait.project_motor``: clip to the
 bounds, then clip each amplitude to its attainability line at the candidate's
 frequency) rather than reject them, so every evaluated and every returned gait is inside
-the bounds and attainable. A current gait outside the domain (or of the other half) is
-allowed: the search starts from its projection, while ``L_k`` is always measured from
-the actual current gait.
+the bounds and attainable. A current gait outside the domain is allowed: the search
+starts from its projection, while ``L_k`` is always measured from the actual current
+gait.
 """
 
 from __future__ import annotations
@@ -132,13 +139,26 @@ def has_power(forward_model) -> bool:
 
 
 def project_z(z) -> np.ndarray:
-    """Project normalised positive-half points ``(k, 4)`` onto the domain (bounds + lines)."""
-    g = gait_mod.from_normalised(np.atleast_2d(z))
-    return gait_mod.to_normalised(gait_mod.project_to_domain(g))
+    """Project normalised motor-space points ``(k, 4)`` onto the domain (bounds + lines)."""
+    m = gait_mod.from_normalised(np.atleast_2d(z))
+    return gait_mod.to_normalised(gait_mod.project_motor(m))
+
+
+def motor_to_positive(m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Positive-half gaits ``(k, 4)`` and thrust signs ``(k,)`` of motor commands ``(k, 4)``.
+
+    ``(s, p, f, o) -> (s, |p|, f, o)``: the gait the forward model is asked for; its
+    thrust times the sign is the thrust of the command.
+    """
+    m = np.atleast_2d(np.asarray(m, dtype=float))
+    sign = gait_mod.motor_sign(m)
+    pos = m.copy()
+    pos[:, 1] = np.abs(m[:, 1])
+    return pos, sign
 
 
 class Objective:
-    """The loss of one search, in the normalised positive half, with an evaluation cache.
+    """The loss of one search, in normalised motor space, with an evaluation cache.
 
     Args:
       forward_model: object with ``mean_thrust_n(gaits (k, 4)) -> (k,)`` (N) and, for
@@ -150,9 +170,15 @@ class Objective:
       power_scale_w: power scale of ``L_e`` at zero flow speed, W (> 0).
       max_evals: evaluation budget; :attr:`exhausted` turns true once reached.
 
-    ``evaluate(z)`` takes normalised, already projected positive-half points ``(k, 4)``,
-    evaluates the ones not in the cache in ONE batched ``mean_thrust_n`` call (plus one
-    ``mean_power_w`` call when ``w_e > 0``) and returns their losses ``(k,)``.
+    ``evaluate(z)`` takes normalised, already projected motor-space points ``(k, 4)``,
+    evaluates the ones not in the cache in ONE batched ``mean_thrust_n`` call on their
+    positive-half gaits (plus one ``mean_power_w`` call when ``w_e > 0``) and returns
+    their losses ``(k,)``.
+
+    Attributes used by the searchers: ``target_w`` (the target, N; the name is kept
+    from the working frame, which is now the whole motor box, so it equals
+    ``target_n``), ``z_current`` (the actual current command, normalised, may be
+    outside the domain) and ``z_start`` (its projection).
     """
 
     def __init__(self, forward_model, target_thrust_n, current_gait, w_t, w_k, w_e=0.0,
@@ -174,19 +200,11 @@ class Objective:
         self.flow_speed_m_s = float(flow_speed_m_s)
         self.power_scale_w = float(power_scale_w)
         self.max_evals = int(max_evals)
-        cur_sign = float(gait_mod.thrust_sign(self.current[None])[0])
-        if self.target_n > 0.0:
-            self.sign = 1.0
-        elif self.target_n < 0.0:
-            self.sign = -1.0
-        else:
-            self.sign = cur_sign
-        # Working frame: positive half, target >= 0.
-        self.target_w = self.sign * self.target_n
-        cur_w = self.current if self.sign > 0 else gait_mod.mirror(self.current)[0]
-        self.z_current = gait_mod.to_normalised(cur_w)[0]  # (4,) actual, may be outside
+        self.target_w = self.target_n  # the motor box holds both signs: no frame change
+        self.z_current = gait_mod.to_normalised(gait_mod.to_motor(self.current[None]))[0]
         self.z_start = project_z(self.z_current)[0]  # (4,) in the domain
-        self._cache: dict[tuple, tuple[float, float]] = {}  # key -> (thrust_n, power_w)
+        # key -> (thrust_n of the command (signed), power_w)
+        self._cache: dict[tuple, tuple[float, float]] = {}
         self.n_evals = 0
         self.n_calls = 0
 
@@ -217,7 +235,7 @@ class Objective:
                 new_rows.append(row)
         if not new_rows:
             return
-        gaits = gait_mod.from_normalised(np.asarray(new_rows))  # (m, 4) positive half
+        gaits, sign = motor_to_positive(gait_mod.from_normalised(np.asarray(new_rows)))
         thrust = np.asarray(self.model.mean_thrust_n(gaits), dtype=float).reshape(-1)
         self.n_calls += 1
         if self.w_e > 0.0:
@@ -232,6 +250,7 @@ class Objective:
                     f"{len(new_rows)} gaits"
                 )
         self.n_evals += len(new_rows)
+        thrust = sign * thrust  # the paper's symmetry: T(s, -p, f, o) = -T(s, p, f, o)
         for k, t, p in zip(new_keys, thrust, power):
             self._cache[k] = (float(t), float(p))
 
@@ -241,7 +260,7 @@ class Objective:
         return np.array([k in cache for k in self.keys(np.atleast_2d(z))], dtype=bool)
 
     def seed(self, z, thrust_n) -> None:
-        """Enter known thrusts (N) of normalised positive-half points ``(k, 4)`` in the cache.
+        """Enter known thrusts (N, signed) of normalised motor-space points ``(k, 4)`` in the cache.
 
         For values the same forward model already computed (a precomputed map); they do
         not count as evaluations or calls. Only for ``w_e = 0`` (no power is stored).
@@ -254,8 +273,8 @@ class Objective:
     def terms(self, z) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(loss, thrust_n, thrust_loss_n, kinematic_loss, efficiency_loss), each ``(k,)``.
 
-        ``z``: normalised positive-half points ``(k, 4)`` inside the domain; thrust is
-        that of the positive-half gait (working frame).
+        ``z``: normalised motor-space points ``(k, 4)`` inside the domain; thrust is
+        the signed thrust of the command.
         """
         z = np.atleast_2d(np.asarray(z, dtype=float))
         keys = self.keys(z)
@@ -265,12 +284,13 @@ class Objective:
         thrust, power = vals[:, 0], vals[:, 1]
         lt = np.abs(self.target_w - thrust)
         lk = self._kinematic_loss(z)
-        le = self.efficiency_loss(thrust, power) if self.w_e > 0 else np.zeros(len(z))
+        le = (self.efficiency_loss(gait_mod.motor_sign(z) * thrust, power) if self.w_e > 0
+              else np.zeros(len(z)))  # efficiency of the fin in its own direction
         loss = self.w_t * lt + self.w_k * lk + self.w_e * le
         return loss, thrust, lt, lk, le
 
     def _kinematic_loss(self, z: np.ndarray) -> np.ndarray:
-        """``L_k`` of normalised points ``(k, 4)`` from the actual current gait, step sizes."""
+        """``L_k`` of normalised motor-space points ``(k, 4)`` from the actual current gait, steps."""
         return np.sqrt(np.sum((z - self.z_current) ** 2, axis=1))
 
     def loss_floor(self, z) -> np.ndarray:
@@ -298,31 +318,16 @@ class Objective:
         return self.terms(z)[0]
 
     def result(self, z_best, searcher: str, n_iterations: int = 0) -> SearchResult:
-        """Build the :class:`SearchResult` of ``z_best`` (normalised, positive half)."""
+        """Build the :class:`SearchResult` of ``z_best`` (normalised motor space).
+
+        The gait is given in the paper's notation (``finsim.gait.from_motor``).
+        """
         z_best = np.asarray(z_best, dtype=float).reshape(1, 4)
         loss, thrust, lt, lk, le = self.terms(z_best)
         start_loss = float(self.evaluate(self.z_start[None])[0])
-        gait = gait_mod.from_normalised(z_best)
-        thrust_n = float(self.sign * thrust[0])
-        if self.sign < 0:
-            gait = gait_mod.mirror(gait) + 0.0
-            if gait[0, 0] == 0.0 and gait[0, 1] == 0.0 and not gait_mod.in_domain(gait)[0]:
-                # Edge of the convention: a gait with both amplitudes 0 belongs to the
-                # positive half (finsim.gait.thrust_sign), so its mirrored offset must
-                # lie in the positive bounds. Use the in-domain gait and re-evaluate it.
-                gait = gait_mod.project_to_domain(gait)
-                thrust_n = float(np.asarray(self.model.mean_thrust_n(gait), dtype=float)[0])
-                self.n_calls += 1
-                self.n_evals += 1
-                lt = np.array([abs(self.target_n - thrust_n)])
-                lk = gait_mod.kinematic_loss(self.current, gait)
-                if self.w_e > 0:
-                    p = np.asarray(self.model.mean_power_w(gait), dtype=float)
-                    self.n_calls += 1
-                    le = self.efficiency_loss([thrust_n * self.sign], p)
-                loss = self.w_t * lt + self.w_k * lk + self.w_e * le
+        gait = gait_mod.from_motor(gait_mod.from_normalised(z_best))
         return SearchResult(
-            gait=gait[0] + 0.0, thrust_n=thrust_n, loss=float(loss[0]),
+            gait=gait[0] + 0.0, thrust_n=float(thrust[0]), loss=float(loss[0]),
             thrust_loss_n=float(lt[0]), kinematic_loss=float(lk[0]),
             efficiency_loss=float(le[0]), n_evals=self.n_evals, n_calls=self.n_calls,
             start_loss=start_loss, searcher=searcher, n_iterations=int(n_iterations),

@@ -16,7 +16,8 @@ gap of ``d_t`` needs a move of about 5-10 ``d_t`` steps; a radius of ``10 d_t`` 
 it along the steepest direction. (It is the paper's ``d_t / 10`` read with ``d_t`` in
 centinewtons.) The floor keeps a useful ball when the current thrust is already close.
 
-Samples outside the domain are projected onto it (``finsim.gait.project_to_domain``).
+Samples outside the domain are projected onto it (``finsim.gait.project_motor``; the
+ball lies in motor space, so a sample may reverse the pitch and with it the thrust).
 The current gait (its projection) is always a candidate. Calls: one for the current
 gait (its thrust sets the radius), one batched call for the ``n`` samples.
 """

@@ -2,9 +2,9 @@
 
 Step of the data flow: thrust request -> **inverse model** -> next gait.
 
-Both work in the normalised positive half (``finsim.gait.to_normalised``: one unit =
-one equivalent step size, so the mesh is in step sizes), start from the projected
-current gait, and follow the paper's outline (Algorithm 1; Hooke and Jeeves 1961):
+Both work in normalised motor space (``finsim.gait.to_motor``, ``to_normalised``: one
+unit = one equivalent step size, so the mesh is in step sizes; one box for both thrust
+signs), start from the projected current motor command, and follow the paper's outline (Algorithm 1; Hooke and Jeeves 1961):
 
 * **poll**: the ``2 * 4`` mesh neighbours ``x +- m e_i`` are evaluated in ONE batched
   call (a *complete* poll: the best neighbour is taken, so the result does not depend
@@ -27,7 +27,7 @@ axis (which the poll has tried). The three candidate first steps (4, 3 and 2 axe
 evaluated in one batched call; the first one that improves, in the paper's order, is
 taken and walked like a pattern move.
 
-Domain: every point is projected (``finsim.gait.project_to_domain``), so a mesh step
+Domain: every point is projected (``finsim.gait.project_motor``), so a mesh step
 across a bound or an attainability line lands on it; the walks use iterated projection
 ``y_{k+1} = P(y_k + d)``, exactly what a sequential walk would evaluate. Evaluated
 points are cached within one search (keyed by rounded normalised coordinates), so a

@@ -2,8 +2,8 @@
 
 Step of the data flow: thrust request -> **inverse model** -> next gait.
 
-They minimise the same :class:`~controllers.inverse.loss.Objective` in the normalised
-positive half, from the projected current gait, under the same evaluation budget
+They minimise the same :class:`~controllers.inverse.loss.Objective` in normalised
+motor space, from the projected current gait, under the same evaluation budget
 ``max_evals`` (default 200 distinct gaits, above GPS's worst case on the synthetic
 benchmark). They are generic optimisers without a domain of this shape, so finsim
 evaluates the loss at the projection ``P(z)`` of their point and adds the penalty
@@ -122,7 +122,7 @@ def _seeded_pattern_search_class():
 
 
 class PymooPatternSearcher(Searcher):
-    """pymoo's ``PatternSearch`` (Hooke-Jeeves) on the box of the normalised half.
+    """pymoo's ``PatternSearch`` (Hooke-Jeeves) on the box of normalised motor space.
 
     Options: ``initial_step`` (1 step; pymoo's ``init_delta`` is a fraction of the box,
     set from it), ``penalty`` (1), ``max_evals`` (200). Needs the ``peers`` extra.
@@ -143,8 +143,8 @@ class PymooPatternSearcher(Searcher):
 
         _SeededPatternSearch = _seeded_pattern_search_class()
         fun = _PenalisedLoss(obj, self.penalty)
-        lo = gait_mod.to_normalised(gait_mod.LOWER)[0]
-        hi = gait_mod.to_normalised(gait_mod.UPPER)[0]
+        lo = gait_mod.to_normalised(gait_mod.MOTOR_LOWER)[0]
+        hi = gait_mod.to_normalised(gait_mod.MOTOR_UPPER)[0]
 
         class _P(Problem):
             def __init__(self):

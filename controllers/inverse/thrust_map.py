@@ -12,12 +12,14 @@ choose warm starts and to know the thrust gradient everywhere without evaluating
 Design:
 
 1. **Thrust map** (once per forward model, cached on the model object): the regular
-   grid of the normalised box ``LOWER..UPPER`` with ``map_spacing_steps`` (default 1
-   step) along every axis (12 x 12 x 11 x 9 = 14 256 nodes). Only in-domain gaits are
-   evaluated: each node is projected onto the domain (an unattainable node lands on an
-   attainability line, the high-thrust edge) and takes its projection's thrust, which
-   is what the saturating motors would realise; the 10 530 distinct projected gaits are
-   evaluated in batched calls of at most 4096. The gradient field ``dT/dz`` (N per
+   grid of the normalised motor box ``MOTOR_LOWER..MOTOR_UPPER`` (both thrust signs,
+   ``finsim.gait.to_motor``) with ``map_spacing_steps`` (default 1 step) along every
+   axis (12 x 23 x 11 x 9 = 27 324 nodes). Only in-domain gaits are evaluated: each
+   node is projected onto the domain (an unattainable node lands on an attainability
+   line, the high-thrust edge) and takes its projection's thrust, which is what the
+   saturating motors would realise; a node of negative pitch takes minus the thrust of
+   its positive twin (the paper's symmetry), so only the 10 530 distinct positive-half
+   gaits are evaluated, in batched calls of at most 4096. The gradient field ``dT/dz`` (N per
    step) is the central difference of the node values (``np.gradient``).
 2. **Warm starts** per request, without a forward call: the map's in-domain points are
    ranked by the full loss against the current gait and the target; the starts are the
@@ -48,7 +50,7 @@ Design:
    ``1 + n_starts + n_nearest + keep * max_iterations`` gaits (default 17) per search,
    whatever the request.
 
-Domain: every evaluated point is projected (``finsim.gait.project_to_domain``).
+Domain: every evaluated point is projected (``finsim.gait.project_motor``).
 """
 
 from __future__ import annotations
@@ -58,7 +60,7 @@ import weakref
 import numpy as np
 
 from controllers.inverse.base import Searcher, check_positive
-from controllers.inverse.loss import Objective, has_power, project_z
+from controllers.inverse.loss import Objective, has_power, motor_to_positive, project_z
 from finsim import gait as gait_mod
 
 _MAP_CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
@@ -67,8 +69,8 @@ _BUILD_BATCH = 4096  # gaits per forward call while building the map
 
 def grid_axes(spacing_steps: float) -> list[np.ndarray]:
     """Normalised grid coordinates along each axis, spacing <= ``spacing_steps``."""
-    lo = gait_mod.to_normalised(gait_mod.LOWER)[0]
-    hi = gait_mod.to_normalised(gait_mod.UPPER)[0]
+    lo = gait_mod.to_normalised(gait_mod.MOTOR_LOWER)[0]
+    hi = gait_mod.to_normalised(gait_mod.MOTOR_UPPER)[0]
     return [np.linspace(a, b, int(np.ceil((b - a) / spacing_steps - 1e-9)) + 1)
             for a, b in zip(lo, hi)]
 
@@ -89,8 +91,8 @@ class ThrustMap:
       axes: 4 arrays of normalised grid coordinates.
       grid_thrust_n: ``(n0, n1, n2, n3)`` thrust on the regular grid, N.
       grid_grad: ``(n0, n1, n2, n3, 4)`` ``dT/dz``, N per step.
-      z: ``(m, 4)`` distinct projected nodes (all in the domain), ``thrust_n`` ``(m,)``,
-        ``power_w`` ``(m,)`` or None.
+      z: ``(m, 4)`` distinct projected nodes (normalised motor space, all in the
+        domain), ``thrust_n`` ``(m,)`` (signed), ``power_w`` ``(m,)`` or None.
       n_gaits: gaits evaluated to build the map.
     """
 
@@ -103,15 +105,18 @@ class ThrustMap:
         # Only in-domain gaits are evaluated: an unattainable node takes the thrust of
         # its projection (what the saturating motors would realise).
         self.z, inverse = np.unique(np.round(project_z(nodes), 9), axis=0, return_inverse=True)
-        gaits = gait_mod.from_normalised(self.z)
-        self.thrust_n = _batched(forward_model.mean_thrust_n, gaits)
+        pos, sign = motor_to_positive(gait_mod.from_normalised(self.z))
+        # Each positive-half gait once; a negative-pitch node is its twin with -T.
+        gaits, twin = np.unique(pos, axis=0, return_inverse=True)
+        twin = twin.reshape(-1)
+        self.thrust_n = sign * _batched(forward_model.mean_thrust_n, gaits)[twin]
         self.n_gaits = len(gaits)
         self.grid_thrust_n = self.thrust_n[inverse.reshape(-1)].reshape(shape)
         self.grid_grad = np.stack(np.gradient(self.grid_thrust_n, *self.axes), axis=-1)
         self.power_w = None
         if has_power(forward_model):
             try:
-                self.power_w = _batched(forward_model.mean_power_w, gaits)
+                self.power_w = _batched(forward_model.mean_power_w, gaits)[twin]
             except ValueError:  # declares power but cannot give it
                 self.power_w = None
         self._lo = np.array([a[0] for a in self.axes])
