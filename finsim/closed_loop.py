@@ -67,6 +67,7 @@ from controllers.estimation import KalmanConfig, PositionKalman
 from controllers.pid import PID, PIDConfig
 from finsim import gait as gait_mod
 from finsim.checks import check_number_fields
+from finsim.targets import TARGET_MODES, random_targets_m
 
 CSV_COLUMNS: Final = (
     "cycle", "time_s", "target_m", "position_m", "estimate_m", "thrust_request_n",
@@ -134,6 +135,9 @@ class ClosedLoopConfig:
     cycles_per_target: int = 15  # flapping cycles spent on each target (paper: 15)
     target_min_m: float = 0.0  # lower end of the target range, m (paper: 0)
     target_max_m: float = 10.0  # upper end of the target range, m (paper: 10)
+    target_mode: str = "walk"  # "walk" (bounded random walk) | "uniform" (finsim.targets)
+    target_step_min_m: float = 0.25  # smallest walk step between targets, m
+    target_step_max_m: float = 1.0  # largest walk step between targets, m
     searchers: tuple[str, ...] = DEFAULT_SEARCHERS  # inverse searchers to run
     weights: tuple[float, ...] = DEFAULT_WEIGHTS  # thrust weights w_t (w_k = 1 - w_t)
     plant: str = "surrogate"  # surrogate | blade-element | point-mass
@@ -157,6 +161,26 @@ class ClosedLoopConfig:
         if not self.target_min_m <= self.target_max_m:
             raise ValueError(f"ClosedLoopConfig: target_min_m = {self.target_min_m} must be <= "
                              f"target_max_m = {self.target_max_m}")
+        if self.target_mode not in TARGET_MODES:
+            raise ValueError(f"ClosedLoopConfig.target_mode = {self.target_mode!r}: unknown; "
+                             f"choose from {list(TARGET_MODES)}")
+        for name in ("target_step_min_m", "target_step_max_m"):
+            v = getattr(self, name)
+            if not (_is_number(v) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"ClosedLoopConfig.{name} = {v!r}: must be a finite number >= 0 (m)")
+        if self.target_mode == "walk":
+            if self.target_step_min_m > self.target_step_max_m:
+                raise ValueError(f"ClosedLoopConfig: target_step_min_m = {self.target_step_min_m} "
+                                 f"must be <= target_step_max_m = {self.target_step_max_m}")
+            if self.target_max_m - self.target_min_m < 2 * self.target_step_max_m:
+                raise ValueError(
+                    f"ClosedLoopConfig: the target range [{self.target_min_m}, {self.target_max_m}] m "
+                    f"is narrower than twice target_step_max_m = {self.target_step_max_m} m "
+                    "(a walk step could leave it); widen the range or use target_mode = \"uniform\"")
+            if not self.target_min_m <= 0.0 <= self.target_max_m:
+                raise ValueError(
+                    f"ClosedLoopConfig: the walk starts at the vehicle's start, 0 m, which is "
+                    f"outside the target range [{self.target_min_m}, {self.target_max_m}] m")
         if isinstance(self.searchers, str) or not self.searchers:
             raise ValueError(f"ClosedLoopConfig.searchers = {self.searchers!r}: must be a "
                              "non-empty tuple of searcher names")
@@ -226,9 +250,16 @@ class ClosedLoopConfig:
         return int(round(self.sensor_period_s / self.physics_dt_s))
 
     def targets_m(self) -> np.ndarray:
-        """The target positions, m, shape ``(n_targets,)``: same seed, same targets."""
+        """The target positions, m, shape ``(n_targets,)``: same seed, same targets.
+
+        ``target_mode`` chooses the bounded random walk from the start position (0 m)
+        or independent uniform draws (:func:`finsim.targets.random_targets_m`).
+        """
         rng = np.random.default_rng(np.random.SeedSequence(self.seed).spawn(1)[0])
-        return rng.uniform(self.target_min_m, self.target_max_m, self.n_targets)
+        return random_targets_m(rng, self.n_targets, self.target_min_m, self.target_max_m,
+                                mode=self.target_mode, start_m=0.0,
+                                step_min_m=self.target_step_min_m,
+                                step_max_m=self.target_step_max_m)
 
     def replace(self, **changes) -> "ClosedLoopConfig":
         return dataclasses.replace(self, **changes)

@@ -92,8 +92,8 @@ def test_row_bookkeeping_is_consistent(tmp_path):
 
 
 def test_default_gains_reach_and_hold_targets():
-    # 15 cycles per target, targets within 0.6 m of each other: reached and held.
-    cfg = tiny(n_targets=3, cycles_per_target=15, target_min_m=0.4, target_max_m=1.0,
+    # 15 cycles per target, independent targets within 0.6 m of each other: reached and held.
+    cfg = tiny(n_targets=3, cycles_per_target=15, target_min_m=0.4, target_max_m=1.0, target_mode="uniform",
                searchers=("gps",), weights=(1.0,))
     rows = list(cl.iter_closed_loop(cfg, "gps", 1.0, forward_model=FM))
     for t in range(3):

@@ -92,3 +92,20 @@ def test_gps_leaves_the_zero_amplitude_corner_where_hjps_stays():
     gps = make_searcher("gps", model).search(0.8, corner, 0.99, 0.01)
     assert hj.gait[0] == 0 and hj.gait[1] == 0 and hj.thrust_n == 0
     assert gps.thrust_n > 0.4 and gps.loss < hj.loss
+
+
+def test_reversal_start_is_the_pitch_flip_when_its_loss_is_lower():
+    from controllers.inverse.base import choose_start
+
+    obj = Objective(SurfaceModel(), -1.2, FULL, 0.95, 0.05)
+    choose_start(obj)
+    flip = gait_mod.to_normalised(gait_mod.to_motor(gait_mod.mirror(FULL)))[0]
+    np.testing.assert_allclose(obj.z_start, flip)
+    # A heavy kinematic weight prices the flip (2 p / s_p = 13.6 steps) out: no change.
+    heavy = Objective(SurfaceModel(), -1.2, FULL, 0.1, 0.9)
+    choose_start(heavy)
+    np.testing.assert_allclose(heavy.z_start, FULL / STEPS)
+    # Same sign as the command: nothing evaluated, nothing changed.
+    same = Objective(SurfaceModel(), 0.5, FULL, 0.95, 0.05)
+    choose_start(same)
+    assert same.n_calls == 0

@@ -10,6 +10,7 @@ import math
 import numpy as np
 
 from controllers.inverse.loss import Objective, SearchResult
+from finsim import gait as gait_mod
 
 
 def check_positive(name: str, value, integer: bool = False, allow_zero: bool = False):
@@ -91,6 +92,7 @@ class Searcher:
             rng = np.random.default_rng(self.seed)
         elif not isinstance(rng, np.random.Generator):
             raise ValueError(f"rng = {rng!r} must be a numpy.random.Generator or None")
+        choose_start(obj)
         z_best, n_iter = self._run(obj, rng)
         z_best = np.asarray(z_best, dtype=float).reshape(4)
         f_start = obj.evaluate(obj.z_start[None])[0]  # every searcher has evaluated it
@@ -100,3 +102,31 @@ class Searcher:
 
     def _run(self, obj: Objective, rng: np.random.Generator):
         raise NotImplementedError(f"{type(self).__name__} must implement _run")
+
+
+def choose_start(obj: Objective) -> None:
+    """Start a reversing search from the better of the current command and its pitch flip.
+
+    A request whose sign differs from the current command's (the sign of its pitch
+    amplitude, ``finsim.gait.motor_sign``) asks the fin to be turned round. The paper
+    builds the reverse gait by its symmetry, ``(s, p, f, o) -> (-s, -p, f, -o)``,
+    which in motor space is the pitch flip ``(s, -p, f, o)``: the same kinematics, the
+    thrust negated. Both the current command and its flip are evaluated in one batched
+    call and the search starts at the lower loss; the flip's kinematic cost
+    ``2 |p| / s_pitch`` is in that loss, so with a heavy ``w_k`` the search still starts
+    from the current command. Why it is needed (``docs/inverse.md``): from a strong
+    forward gait, a one-axis descent towards negative thrust may shrink the stroke
+    first and end near zero stroke, where no pitch move has thrust (a local minimum
+    of ``L_t``); the flip starts the search on the far side. With the request's sign
+    equal to the command's, or a zero request, nothing happens.
+    """
+    if obj.target_n == 0.0:
+        return
+    z = obj.z_start
+    if np.sign(obj.target_n) == gait_mod.motor_sign(z[None])[0] or z[1] == 0.0:
+        return
+    flip = z.copy()
+    flip[1] = -z[1]
+    losses = obj.evaluate(np.vstack([z, flip]))
+    if losses[1] < losses[0]:
+        obj.z_start = flip

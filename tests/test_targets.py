@@ -1,0 +1,52 @@
+"""The closed loop's target generator (finsim.targets) and its config fields."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from finsim import closed_loop as cl
+from finsim.targets import random_targets_m
+
+
+@pytest.mark.parametrize("seed", [0, 1, 7])
+def test_walk_steps_stay_within_the_documented_bounds_and_range(seed):
+    t = random_targets_m(np.random.default_rng(seed), 2000, 0.0, 10.0, step_min_m=0.25, step_max_m=1.0)
+    steps = np.abs(np.diff(np.r_[0.0, t]))
+    assert steps.min() >= 0.25 - 1e-12 and steps.max() <= 1.0 + 1e-12
+    assert t.min() >= 0.0 and t.max() <= 10.0
+    # a walk that bounces off both ends still covers the range
+    assert t.min() < 1.0 and t.max() > 9.0
+
+
+def test_walk_step_sizes_are_the_drawn_ones_with_the_sign_turned_at_the_bounds():
+    # Same generator, same draws: sizes uniform in [min, max], then the signs.
+    rng = np.random.default_rng(3)
+    size = rng.uniform(0.25, 1.0, 50)
+    t = random_targets_m(np.random.default_rng(3), 50, 0.0, 10.0)
+    np.testing.assert_allclose(np.abs(np.diff(np.r_[0.0, t])), size, rtol=0, atol=1e-12)
+
+
+def test_uniform_mode_is_independent_uniform_draws():
+    t = random_targets_m(np.random.default_rng(5), 100, 0.0, 10.0, mode="uniform")
+    np.testing.assert_array_equal(t, np.random.default_rng(5).uniform(0.0, 10.0, 100))
+
+
+def test_config_targets_are_deterministic_and_default_to_the_walk():
+    a, b = cl.ClosedLoopConfig(seed=4).targets_m(), cl.ClosedLoopConfig(seed=4).targets_m()
+    np.testing.assert_array_equal(a, b)
+    assert np.abs(np.diff(np.r_[0.0, a])).max() <= 1.0 + 1e-12
+    u = cl.ClosedLoopConfig(seed=4, target_mode="uniform").targets_m()
+    assert np.abs(np.diff(u)).mean() > 2.0  # the old experiment: jumps of ~3.3 m
+
+
+@pytest.mark.parametrize("changes, match", [
+    ({"target_mode": "steps"}, "target_mode = 'steps'"),
+    ({"target_step_max_m": -1.0}, "target_step_max_m = -1.0"),
+    ({"target_step_min_m": 2.0, "target_step_max_m": 1.0}, "target_step_min_m = 2.0"),
+    ({"target_max_m": 1.5}, "narrower than twice target_step_max_m"),
+    ({"target_min_m": 1.0}, "outside the target range"),
+])
+def test_bad_target_settings_are_named(changes, match):
+    with pytest.raises(ValueError, match=match):
+        cl.ClosedLoopConfig(**changes)
