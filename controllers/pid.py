@@ -26,17 +26,21 @@ no anti-windup scheme and no derivative filter; finsim's choices:
   (metres away, a few cycles unsaturated) otherwise charges the integrator and leaves
   a slowly creeping offset after arrival; within the zone the integral still removes
   the offset of a constant disturbance (a current, a thrust bias of the plant).
-* **Default gains** (:data:`DEFAULT_GAINS`) were tuned on finsim's point-mass surge
-  plant (mass, added mass and drag of the default vehicle, thrust = forward-model
-  thrust of the chosen gait) over the 100-target, 15-cycle experiment: a grid over
-  ``kp``, ``kd`` and ``ki`` scored by the mean absolute position error over the last
-  five cycles of each target and the overshoot (``scripts/tune_pid.py``; the table is
-  in ``docs/results.md``) chose ``kp = 3 N/m``, ``kd = 6 N s/m``; ``ki = 0.2 N/(m s)``
-  with the 0.2 m zone was then picked on the ideal-actuator step of
-  ``tests/test_pid.py`` (error < 1 mm after 60 cycles without disturbance, and with a
-  0.1 N disturbance). Large moves saturate at +-1.2 N, as the paper describes
-  ("for intermediary movement, the UUV thrust is held constant at the maximum or
-  minimum value"); the gains decide how the vehicle arrives and holds.
+* **Default gains** (:data:`DEFAULT_GAINS`) were chosen for the MuJoCo vehicle with
+  ``finsim sweep configs/pid_tune.toml``: ``kp`` in 1..8 N/m x ``kd`` in 2..15 N s/m,
+  ``ki = 0.2 N/(m s)`` (zone 0.2 m), surrogate plant, 20 walk targets x 15 cycles,
+  seeds 0-2, finsim's own searcher ``map`` at ``w_t = 0.95`` (it does not stall, so
+  the score measures the controller, not a searcher's local minimum), scored by the
+  hold error (mean ``|target - position|`` over the last five cycles of each target).
+  ``kp = 5 N/m``, ``kd = 10 N s/m`` holds to 0.022 m (the sensor noise is 0.02 m), within
+  10 % of the best cell (0.020 m at ``kp = 8``, ``kd = 15``) at lower gains, so gentler
+  requests; the earlier point-mass choice (3, 6) held to 0.038 m. The heatmap is
+  ``docs/img/pid_tune_heatmap.png`` (``docs/results.md``). ``ki`` and its zone were picked
+  on the ideal-actuator step of ``tests/test_pid.py`` (error < 1 mm after 80 cycles
+  without disturbance, and with a 0.1 N disturbance). Large moves saturate at
+  +-1.2 N, as the paper describes ("for intermediary movement, the UUV thrust is held
+  constant at the maximum or minimum value"); the gains decide how the vehicle arrives
+  and holds.
 """
 
 from __future__ import annotations
@@ -55,9 +59,9 @@ class PIDConfig:
         that are not finite or not ordered ``output_min_n < output_max_n``.
     """
 
-    kp_n_per_m: float = 3.0  # proportional gain, N of thrust per m of position error
+    kp_n_per_m: float = 5.0  # proportional gain, N of thrust per m of position error
     ki_n_per_m_s: float = 0.2  # integral gain, N per (m s) of integrated error
-    kd_n_s_per_m: float = 6.0  # derivative gain, N per (m/s) of vehicle velocity
+    kd_n_s_per_m: float = 10.0  # derivative gain, N per (m/s) of vehicle velocity
     output_min_n: float = -1.2  # lower thrust-request limit, N (paper: -1.2 N)
     output_max_n: float = 1.2  # upper thrust-request limit, N (paper: +1.2 N)
     derivative_tau_s: float = 0.5  # low-pass time constant of the differenced position, s

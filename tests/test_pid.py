@@ -56,8 +56,10 @@ def test_pd_alone_keeps_the_closed_form_offset():
 
 
 def test_default_gains_settle_on_ideal_actuator():
+    # 80 cycles: the MuJoCo-tuned gains (kd / kp = 2 s) approach this heavier-drag test
+    # plant more slowly than the earlier (3, 6) did in 60; the bounds are unchanged.
     for disturbance_n in (0.0, -0.1):
-        xs, us = simulate(PID(DEFAULT_GAINS), 2.0, 60, disturbance_n=disturbance_n)
+        xs, us = simulate(PID(DEFAULT_GAINS), 2.0, 80, disturbance_n=disturbance_n)
         assert abs(xs[-1] - 2.0) < 1e-3
         assert xs.max() < 2.05  # overshoot under 5 cm on a 2 m step
         assert np.all(np.abs(us) <= 1.2 + 1e-12)
