@@ -5,7 +5,7 @@ plant, fin angles from the motor model) and draws it with MuJoCo's offscreen ren
 
 How a clip is made:
 
-1. **Run**: a short closed loop (:func:`finsim.closed_loop.iter_closed_loop`, a few
+1. **Run**: a short closed loop (:func:`finsim.experiment.loop.iter_closed_loop`, a few
    targets, ``--seed``) on the chosen plant, stopped once ``--seconds`` of simulated
    time are covered. A thin wrapper around the plant records, per flapping cycle, the
    gait and the hull's position and velocity at both ends of the cycle, and the
@@ -17,7 +17,7 @@ How a clip is made:
    model's steady-state histories of that cycle's gait at the cycle's phase
    (:meth:`finsim.motor.MotorModel.histories`: the histories the fin actuators
    follow; a reverse gait runs its folded positive gait with the pitch negated, as
-   :meth:`finsim.env.UUVEnv.fin_commands_rad` does). Replaying rather than rendering inside the physics loop keeps the video
+   :meth:`finsim.plant.mujoco_vehicle.UUVEnv.fin_commands_rad` does). Replaying rather than rendering inside the physics loop keeps the video
    independent of the plant (the point-mass plant has no MuJoCo model at all) and
    lets the frame rate differ from the control and physics rates.
 3. **Draw**: ``mujoco.Renderer`` on ``models/mjcf/scene.xml`` (shadow map lowered to
@@ -32,7 +32,7 @@ How a clip is made:
 
 GL backend (``--gl``): MuJoCo picks its OpenGL platform when ``mujoco`` is first
 imported, from ``MUJOCO_GL`` (PyOpenGL from ``PYOPENGL_PLATFORM``). This module
-imports nothing MuJoCo-related at import time; :func:`select_backend` checks the
+imports nothing MuJoCo-related at import time; :func:`finsim.glbackend.select_backend` checks the
 library and sets both variables before the first import (and refuses if MuJoCo is
 already loaded with another backend). Default: ``MUJOCO_GL`` if set, else ``glfw``
 when a display is present, else ``osmesa`` (Debian's ``libosmesa6``; software, works
@@ -42,78 +42,24 @@ it is not reliably faster than OSMesa, docs/benchmarks.md).
 
 from __future__ import annotations
 
-import argparse
-import ctypes.util
 import dataclasses
 import math
 import os
-import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from finsim import cliutil
+from finsim.glbackend import EGL_HINT, OSMESA_HINT, RenderBackendError
+from finsim.progress import progress
 
-GL_BACKENDS = ("osmesa", "egl", "glfw")
-OSMESA_HINT = "install Debian's libosmesa6: apt-get install -y libosmesa6 (or use --gl egl)"
-EGL_HINT = "install an EGL driver (Debian: apt-get install -y libegl1 libegl-mesa0) or use --gl osmesa"
-GLFW_HINT = "--gl glfw needs a display (DISPLAY or WAYLAND_DISPLAY); use --gl osmesa or egl headless"
 CAMERAS = ("side", "top", "chase")
 TARGET_OFFSET_Y_M = -0.35  # the marker sits this far to starboard of the hull's track, m
 HULL_JOINT = "hull_surge"
 FIN_JOINTS = ("stroke_left", "pitch_left", "stroke_right", "pitch_right")
 MARKER_RGB = (230, 26, 26)  # the target's colour in the overlay (the scene's "marker")
 HULL_RGB = (242, 191, 26)  # the hull's colour in the overlay (the scene's "hull")
-
-
-class RenderBackendError(RuntimeError):
-    """No usable OpenGL backend; the message says what to install or choose."""
-
-
-# ------------------------------------------------------------------- GL backend
-def default_backend() -> str:
-    """``MUJOCO_GL`` if set, else ``glfw`` with a display, else ``osmesa``."""
-    env = os.environ.get("MUJOCO_GL", "").strip().lower()
-    if env in GL_BACKENDS:
-        return env
-    if os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"):
-        return "glfw"
-    return "osmesa"
-
-
-def select_backend(name: str | None = None) -> str:
-    """Check that backend ``name`` can work and set ``MUJOCO_GL``/``PYOPENGL_PLATFORM``.
-
-    Must run before ``mujoco`` is imported in this process (dm_control and
-    ``mujoco.Renderer`` fix the platform at import).
-
-    Raises:
-      ValueError: ``name`` is not one of :data:`GL_BACKENDS`.
-      RenderBackendError: its library is missing (the message says what to install),
-        or MuJoCo was already imported with another backend.
-    """
-    name = default_backend() if name is None else name
-    if name not in GL_BACKENDS:
-        raise ValueError(f"--gl = {name!r}: must be one of {list(GL_BACKENDS)}")
-    if name == "osmesa" and ctypes.util.find_library("OSMesa") is None:
-        raise RenderBackendError(f"libOSMesa not found: {OSMESA_HINT}")
-    if name == "egl" and ctypes.util.find_library("EGL") is None:
-        raise RenderBackendError(f"libEGL not found: {EGL_HINT}")
-    if name == "glfw" and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-        raise RenderBackendError(GLFW_HINT)
-    loaded = [m for m in ("mujoco", "OpenGL", "dm_control") if m in sys.modules]
-    current = os.environ.get("MUJOCO_GL", "").strip().lower()
-    if loaded and current != name:
-        raise RenderBackendError(
-            f"{', '.join(loaded)} already imported with MUJOCO_GL={current or '(unset)'}; the "
-            f"GL backend {name!r} must be chosen before: set MUJOCO_GL={name} "
-            f"PYOPENGL_PLATFORM={name} in the environment")
-    os.environ["MUJOCO_GL"] = name
-    if name in ("osmesa", "egl"):
-        os.environ["PYOPENGL_PLATFORM"] = name
-    return name
 
 
 # ------------------------------------------------------------------- recording
@@ -193,7 +139,7 @@ def record_run(config, searcher: str, w_t: float, seconds: float, forward_model=
     """Run the closed loop of ``config`` until ``seconds`` of simulated time are covered.
 
     Args:
-      config: a :class:`finsim.closed_loop.ClosedLoopConfig`.
+      config: a :class:`finsim.experiment.config.ClosedLoopConfig`.
       searcher, w_t: the inverse searcher and thrust weight.
       seconds: simulated time to cover, s (> 0); the run stops at the first cycle
         boundary at or after it, or at the end of the config's targets.
@@ -202,21 +148,21 @@ def record_run(config, searcher: str, w_t: float, seconds: float, forward_model=
     The plant gets the same sensor stream as ``finsim closed-loop`` with this seed
     (``SeedSequence(seed).spawn(3)[1]``), so the video shows the same run.
     """
-    from finsim import closed_loop
+    from finsim.experiment.loop import iter_closed_loop, make_plant
 
     if not (isinstance(seconds, (int, float)) and math.isfinite(seconds) and seconds > 0):
         raise ValueError(f"--seconds = {seconds!r}: must be a finite number > 0 (s)")
     if forward_model is None:
-        from finsim import surrogate
+        from finsim.surrogate import resolve_forward_model
 
-        forward_model = surrogate.load_default()
+        forward_model = resolve_forward_model("default")
     sensor_rng = np.random.default_rng(np.random.SeedSequence(config.seed).spawn(3)[1])
-    plant = _RecordingPlant(closed_loop.make_plant(config, forward_model, sensor_rng))
+    plant = _RecordingPlant(make_plant(config, forward_model, sensor_rng))
     rows = []
     n_max = config.n_targets * config.cycles_per_target
-    bar = cliutil.progress(total=n_max, desc="closed loop", unit="cycle") \
+    bar = progress(total=n_max, desc="closed loop", unit="cycle") \
         if show_progress else None
-    for row in closed_loop.iter_closed_loop(config, searcher, w_t, forward_model=forward_model,
+    for row in iter_closed_loop(config, searcher, w_t, forward_model=forward_model,
                                             plant=plant):
         rows.append(row)
         if bar is not None:
@@ -451,7 +397,7 @@ def write_mp4(path: str | os.PathLike, frames, width: int, height: int, fps: flo
                                          ffmpeg_log_level="error")
     writer.send(None)  # start ffmpeg
     n = 0
-    bar = cliutil.progress(total=total, desc="render", unit="frame") if show_progress else None
+    bar = progress(total=total, desc="render", unit="frame") if show_progress else None
     try:
         for frame in frames:
             if frame.shape != (height, width, 3) or frame.dtype != np.uint8:
@@ -477,105 +423,3 @@ def read_mp4(path: str | os.PathLike) -> tuple[dict, list[np.ndarray]]:
     w, h = meta["size"]
     frames = [np.frombuffer(b, dtype=np.uint8).reshape(h, w, 3) for b in gen]
     return meta, frames
-
-
-# ------------------------------------------------------------------------- CLI
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    cliutil.add_out_argument(parser, default="results/run.mp4", what="MP4 file to write")
-    cliutil.add_seed_argument(parser, what="the targets, the sensor noise and the searcher")
-    cliutil.add_config_argument(parser, what="closed-loop settings (as for finsim closed-loop)")
-    parser.add_argument("--seconds", type=float, default=8.0,
-                        help="simulated time the clip covers, s")
-    parser.add_argument("--fps", type=float, default=25.0, help="frames per second of the video, 1/s")
-    parser.add_argument("--width", type=int, default=640, help="frame width, px (even)")
-    parser.add_argument("--height", type=int, default=360, help="frame height, px (even)")
-    parser.add_argument("--camera", choices=CAMERAS, default="chase",
-                        help="chase: behind, above and to starboard of the hull, looking ahead; "
-                             "side: tracks the hull from starboard; top: fixed, over the course")
-    parser.add_argument("--gl", choices=GL_BACKENDS, default=None,
-                        help="OpenGL backend (sets MUJOCO_GL); default: $MUJOCO_GL, else glfw "
-                             "with a display, else osmesa")
-    parser.add_argument("--shadow-size", type=int, default=1024,
-                        help="shadow map size, px (smaller is faster)")
-    parser.add_argument("--plant", default=None,
-                        help="closed-loop plant: surrogate, blade-element or point-mass "
-                             "(default: the closed-loop default)")
-    parser.add_argument("--forward-model", default="default",
-                        help="searcher's forward model: default (shipped LSTM), analytic "
-                             "(toy surface) or module:factory")
-    parser.add_argument("--searcher", default="gps", help="inverse searcher (mc, hjps, gps, ...)")
-    parser.add_argument("--w-t", type=float, default=0.95,
-                        help="thrust weight w_t of the inverse model's loss, in [0, 1], "
-                             "dimensionless (w_k = 1 - w_t)")
-    parser.add_argument("--targets", type=int, default=3, help="number of random targets")
-    parser.add_argument("--cycles-per-target", type=int, default=6,
-                        help="flapping cycles spent on each target")
-    parser.add_argument("--no-overlay", action="store_true",
-                        help="leave out the text overlay and track bar")
-    parser.add_argument("--still", type=Path, default=None,
-                        help="also save one frame as PNG to this path")
-    parser.add_argument("--still-s", type=float, default=None,
-                        help="time of the --still frame, s (default: the middle of the clip)")
-
-
-def _closed_loop_config(args):
-    from finsim import closed_loop
-
-    base = closed_loop.ClosedLoopConfig() if args.config is None \
-        else closed_loop.load_config(args.config)
-    changes: dict[str, Any] = {"seed": cliutil.check_seed(args.seed),
-                               "n_targets": args.targets,
-                               "cycles_per_target": args.cycles_per_target,
-                               "searchers": (args.searcher,), "weights": (args.w_t,)}
-    if args.plant is not None:
-        changes["plant"] = args.plant
-    return dataclasses.replace(base, **changes)
-
-
-def run(args: argparse.Namespace) -> int:
-    # Validate everything cheap before the GL backend is chosen and anything runs.
-    check_size(args.width, args.height)
-    for name, v in (("--seconds", args.seconds), ("--fps", args.fps)):
-        if not (math.isfinite(v) and v > 0):
-            raise ValueError(f"{name} = {v!r}: must be a finite number > 0")
-    try:
-        backend = select_backend(args.gl)
-    except RenderBackendError as exc:
-        print(f"finsim render: {exc}", file=sys.stderr)
-        return 3
-    from finsim.sweep import make_forward_model
-
-    config = _closed_loop_config(args)
-    model = make_forward_model(args.forward_model)
-    rec = record_run(config, args.searcher, args.w_t, args.seconds, forward_model=model)
-    seconds = min(args.seconds, rec.duration_s)
-    n_frames = max(1, int(math.floor(seconds * args.fps + 1e-9)))
-    times = np.arange(n_frames) / args.fps
-    states = frame_states(rec, times)
-    still_i = None
-    if args.still is not None:
-        t_still = seconds / 2 if args.still_s is None else args.still_s
-        still_i = int(np.clip(round(t_still * args.fps), 0, n_frames - 1))
-    try:
-        renderer = SceneRenderer(args.width, args.height, args.camera, args.shadow_size)
-    except RenderBackendError as exc:
-        print(f"finsim render: {exc}", file=sys.stderr)
-        return 3
-    with renderer:
-        def frames():
-            for i, st in enumerate(states):
-                img = renderer.render(st)
-                if not args.no_overlay:
-                    img = draw_overlay(img, st, rec.target_range_m)
-                if i == still_i:
-                    from PIL import Image
-
-                    Path(args.still).parent.mkdir(parents=True, exist_ok=True)
-                    Image.fromarray(img).save(args.still)
-                yield img
-
-        n = write_mp4(args.out, frames(), args.width, args.height, args.fps, total=n_frames)
-    print(f"wrote {args.out}: {n} frames, {args.width}x{args.height} px, {args.fps:g} fps, "
-          f"{seconds:.2f} s of simulated time, {len(rec.gaits)} cycles, GL {backend}"
-          + (f"; still {args.still}" if args.still is not None else ""))
-    return 0

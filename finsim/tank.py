@@ -69,7 +69,6 @@ details.
 
 from __future__ import annotations
 
-import argparse
 import csv
 import dataclasses
 import hashlib
@@ -77,7 +76,6 @@ import io
 import json
 import math
 import os
-import sys
 import tempfile
 import zipfile
 from pathlib import Path
@@ -202,12 +200,6 @@ class TankData:
             h.update(f"{name}:{a.shape};".encode())
             h.update(a.tobytes())
         return h.hexdigest()
-
-    @property
-    def data_hash(self) -> str:
-        """Same as :meth:`sha256`."""
-        return self.sha256()
-
 
 # --------------------------------------------------------------------------- generation
 
@@ -640,54 +632,3 @@ def plot_mean_thrust(data: TankData, path) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
-
-
-# --------------------------------------------------------------------------- CLI
-
-# Options a --config TOML may set (keys as the flags, ``_`` for ``-``); the flag wins.
-CLI_DEFAULTS: Final = {"out": None, "seed": 0, "plot": None, "no_progress": False}
-
-
-def _cli_getters():
-    from finsim import cliconfig
-
-    return {"out": cliconfig.path(), "seed": cliconfig.integer(minimum=0),
-            "plot": cliconfig.path(), "no_progress": cliconfig.boolean()}
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from finsim import cliconfig, cliutil
-
-    cliutil.add_config_argument(parser, what="defaults for the flags below (keys out, seed, "
-                                "plot, no_progress)")
-    cliutil.add_out_argument(parser, None, what="tank data file to write, .npz (default: the cache "
-                             "file tank_v1_seed<SEED>.npz)")
-    cliutil.add_seed_argument(parser, what="the tank's sensor noise and cycle-to-cycle gains")
-    parser.add_argument("--plot", type=Path, metavar="PATH",
-                        help="also write the mean-thrust heatmap PNG to this file")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-    cliconfig.add_config_defaults(parser, CLI_DEFAULTS)
-
-
-def options(args: argparse.Namespace) -> argparse.Namespace:
-    """The run's options: flags, else ``--config`` keys, else :data:`CLI_DEFAULTS`."""
-    from finsim import cliconfig
-
-    return cliconfig.resolve(args, CLI_DEFAULTS, _cli_getters(), seeds=("seed",))
-
-
-def run(args: argparse.Namespace) -> int:
-    from finsim import cliconfig
-
-    args = options(args)
-    out = args.out if args.out is not None else default_path(args.seed)
-    data = run_tank(seed=args.seed, progress=cliconfig.progress_enabled(args.no_progress))
-    save(data, out)
-    mt = data.mean_thrust_n
-    att = gait_mod.is_attainable(data.gaits)
-    print(f"wrote {out}: {data.n_gaits} gaits x {data.n_cycles} cycles x {SAMPLES_PER_CYCLE} "
-          f"samples, sha256 {data.sha256()[:12]}; mean thrust of attainable gaits "
-          f"{mt[att].min():.3f}..{mt[att].max():.3f} N", file=sys.stdout)
-    if args.plot is not None:
-        print(f"wrote {plot_mean_thrust(data, args.plot)}")
-    return 0

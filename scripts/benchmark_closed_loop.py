@@ -20,10 +20,10 @@ def main() -> int:
     ap.add_argument("--targets", type=int, default=10, help="targets per run")
     ap.add_argument("--repeats", type=int, default=3, help="runs per plant (median)")
     args = ap.parse_args()
-    import torch
+    from finsim.threads import one_torch_thread
 
-    torch.set_num_threads(1)
-    from finsim import closed_loop as cl
+    one_torch_thread()
+    from finsim import experiment as cl
     from finsim import surrogate
 
     fm = surrogate.load_default()

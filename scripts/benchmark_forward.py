@@ -32,6 +32,7 @@ from finsim import gait as gait_mod  # noqa: E402
 from finsim.motor import DEFAULT_MOTOR  # noqa: E402
 from finsim.surrogate import DEFAULT_LSTM, load  # noqa: E402
 from finsim.surrogate.infer import MotorAngles50, onnxruntime_available  # noqa: E402
+from finsim.threads import one_torch_thread  # noqa: E402
 
 BATCHES = (1, 8, 50, 500)
 SECTION = "## Forward models (LSTM inference)"
@@ -85,7 +86,7 @@ def main() -> int:
     parser.add_argument("--write", action="store_true", help="update the section in docs/benchmarks.md")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
-    torch.set_num_threads(1)
+    one_torch_thread()
     rng = np.random.default_rng(args.seed)
     model = load(DEFAULT_LSTM, kind="lstm", backend="torch")
     load_start = os.getloadavg()[0]

@@ -22,7 +22,10 @@ import time
 
 import numpy as np
 
-from finsim import cliutil, synthetic
+from finsim.experiment import synthetic
+from finsim.progress import progress
+from finsim.surrogate import resolve_forward_model
+from finsim.threads import one_torch_thread
 
 
 def main(argv=None) -> int:
@@ -35,15 +38,13 @@ def main(argv=None) -> int:
     p.add_argument("--searchers", default=",".join(SEARCHERS), help="comma-separated names")
     args = p.parse_args(argv)
     if args.model != "analytic":
-        import torch
-
-        torch.set_num_threads(1)
-    model = synthetic.load_forward_model(args.model)
+        one_torch_thread()
+    model = resolve_forward_model(args.model, "--model")
     sets = synthetic.datasets(0, args.per_set)
     names = [n.strip() for n in args.searchers.split(",") if n.strip()]
     lines = ["| searcher | median ms per call | worst ms per call | mean calls | max calls | max gaits | build s |",
              "|---|---|---|---|---|---|---|"]
-    bar = cliutil.progress(total=len(names) * 3 * len(sets) * args.per_set, desc="benchmark", unit="call")
+    bar = progress(total=len(names) * 3 * len(sets) * args.per_set, desc="benchmark", unit="call")
     for name in names:
         t0 = time.perf_counter()
         s = make_searcher(name, model)

@@ -1,7 +1,7 @@
 """Benchmark the MuJoCo environment: physics steps per second and real-time factor.
 
 Runs ``--cycles`` flapping cycles of random attainable gaits (seeded) through
-:class:`finsim.env.UUVEnv` for each plant, ``--repeats`` times, and prints the median
+:class:`finsim.plant.mujoco_vehicle.UUVEnv` for each plant, ``--repeats`` times, and prints the median
 physics steps per second and real-time factor (simulated time / wall time), plus the
 raw ``mujoco.mj_step`` rate of the same model for reference. The surrogate plant uses a
 constant-thrust stand-in forward model, so the figure is the environment's own cost
@@ -21,7 +21,7 @@ import numpy as np
 from tqdm import tqdm
 
 from finsim import gait as gait_mod
-from finsim.env import EnvConfig, UUVEnv
+from finsim.plant.mujoco_vehicle import EnvConfig, UUVEnv
 
 
 class ConstantThrust:

@@ -19,7 +19,7 @@ import sys
 import numpy as np
 
 from controllers.pid import PIDConfig
-from finsim import closed_loop as cl
+from finsim import experiment as cl
 
 FREQ_HZ = 1.5
 

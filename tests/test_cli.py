@@ -1,6 +1,6 @@
 """The CLI is consistent: every subcommand's --help works and every flag has help text.
 
-Also the shared helpers of finsim.cliutil (TOML loading and validation errors).
+Also the shared helpers: finsim.cli.args (flags) and finsim.checks (TOML loading and validation errors).
 """
 
 from __future__ import annotations
@@ -13,7 +13,8 @@ from pathlib import Path
 
 import pytest
 
-from finsim import cli, cliutil
+from finsim import checks, cli
+from finsim.cli import args as cli_args
 
 
 def subcommand_module(name: str):
@@ -62,7 +63,7 @@ def test_common_flags_are_the_shared_ones(name):
     flags = {s: a for a in parser._actions for s in a.option_strings}
     assert "--out" in flags
     ref = argparse.ArgumentParser()
-    cliutil.add_out_argument(ref, "x")
+    cli_args.add_out_argument(ref, "x")
     assert flags["--out"].type is ref._actions[-1].type
     if name == "render":
         assert flags["--seed"].type is int and flags["--config"].metavar == "CONFIG.toml"
@@ -73,48 +74,48 @@ def test_unknown_command_exits_2(capsys):
     assert "unknown command 'no-such-command'" in capsys.readouterr().err
 
 
-# ------------------------------------------------------------------- cliutil
+# ------------------------------------------------------------------- checks
 def test_load_toml_errors_name_the_file(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text("a = 1\nb = = 2\n")
     with pytest.raises(ValueError, match=r"bad\.toml.*not valid TOML.*line 2"):
-        cliutil.load_toml(bad)
+        checks.load_toml(bad)
     with pytest.raises(FileNotFoundError, match="missing.toml"):
-        cliutil.load_toml(tmp_path / "missing.toml")
+        checks.load_toml(tmp_path / "missing.toml")
     latin = tmp_path / "latin.toml"
     latin.write_bytes(b'a = "\xe9"\n')
     with pytest.raises(ValueError, match="latin.toml"):
-        cliutil.load_toml(latin)
+        checks.load_toml(latin)
     good = tmp_path / "good.toml"
     good.write_text('[pid]\nkp_n_per_m = 2.0\n')
-    assert cliutil.load_toml(good) == {"pid": {"kp_n_per_m": 2.0}}
+    assert checks.load_toml(good) == {"pid": {"kp_n_per_m": 2.0}}
 
 
 def test_validators_name_table_key_value_and_range():
     t = {"x_m": 3.0, "n": 2, "name": "gps", "flag": True, "lst": [1, 2]}
-    assert cliutil.get_number(t, "x_m", "tab", minimum=0) == 3.0
+    assert checks.get_number(t, "x_m", "tab", minimum=0) == 3.0
     with pytest.raises(ValueError, match=r"'c.toml' \[tab\]: x_m = 3.0: must be <= 1"):
-        cliutil.get_number(t, "x_m", "tab", source="c.toml", maximum=1)
+        checks.get_number(t, "x_m", "tab", source="c.toml", maximum=1)
     with pytest.raises(ValueError, match="flag = True: must be a finite number"):
-        cliutil.get_number(t, "flag", "tab")
+        checks.get_number(t, "flag", "tab")
     with pytest.raises(ValueError, match="missing key 'y'"):
-        cliutil.get_number(t, "y", "tab")
-    assert cliutil.get_number(t, "y", "tab", default=1.5) == 1.5
+        checks.get_number(t, "y", "tab")
+    assert checks.get_number(t, "y", "tab", default=1.5) == 1.5
     with pytest.raises(ValueError, match="x_m = 3.0: must be an integer"):
-        cliutil.get_int(t, "x_m", "tab")
+        checks.get_int(t, "x_m", "tab")
     with pytest.raises(ValueError, match=r"n = 2: must be >= 3"):
-        cliutil.get_int(t, "n", "tab", minimum=3)
+        checks.get_int(t, "n", "tab", minimum=3)
     with pytest.raises(ValueError, match=r"name = 'gps': must be one of \['mc'\]"):
-        cliutil.get_str(t, "name", "tab", choices=["mc"])
-    assert cliutil.get_list(t, "name", "tab") == ["gps"]
+        checks.get_str(t, "name", "tab", choices=["mc"])
+    assert checks.get_list(t, "name", "tab") == ["gps"]
     with pytest.raises(ValueError, match="needs at least 3 entries"):
-        cliutil.get_list(t, "lst", "tab", min_len=3)
+        checks.get_list(t, "lst", "tab", min_len=3)
     with pytest.raises(ValueError, match=r"unknown key\(s\) \['flag'"):
-        cliutil.check_keys(t, ["x_m", "n", "name", "lst"], "tab")
+        checks.check_keys(t, ["x_m", "n", "name", "lst"], "tab")
     with pytest.raises(ValueError, match="must be a table"):
-        cliutil.get_table({"run": 3}, "run")
+        checks.get_table({"run": 3}, "run")
     with pytest.raises(ValueError, match=r"--seed = -1: must be an integer >= 0"):
-        cliutil.check_seed(-1)
+        checks.check_seed(-1)
 
 
 # ------------------------------------------------------------- --config (TOML)
@@ -231,8 +232,8 @@ UNIT_RE = re.compile(
     r"|\b(epochs|samples|requests|cycles|targets|threads|processes|frames|points)\b")
 NUMERIC_HINT_RE = re.compile(r"\[\s*-?\d|\bnumbers?\b|\bweights?\b|\bgains?\b")
 
-# Flags of modules owned by others that still lack a unit (finsim.closed_loop,
-# finsim.render): listed so that this test catches any new gap; remove an entry once
+# Flags of subcommands that still lack a unit (finsim.cli.closed_loop,
+# finsim.cli.render): listed so that this test catches any new gap; remove an entry once
 # its help says "dimensionless".
 KNOWN_GAPS: set[tuple[str, str]] = set()
 
@@ -288,14 +289,15 @@ def test_evaluate_seed_reaches_the_holdout_training(tmp_path, monkeypatch, capsy
     from finsim import gait as gait_mod
     from finsim.surrogate import checkpoint as ckpt_mod
     from finsim.surrogate import data as data_mod
-    from finsim.surrogate import evaluate, train
+    from finsim.cli import evaluate as evaluate_cli
+    from finsim.surrogate import train
 
     g = gait_mod.experimental_grid()
     tank = data_mod.synthetic_tank(g[(g[:, 0] > 0) & (g[:, 1] > 0)][::17], n_cycles=2,
                                    rng=np.random.default_rng(1))
     monkeypatch.setitem(train.DEFAULT_EPOCHS, "dnn", 2)
-    made = evaluate._holdout_checkpoint(tmp_path / "missing.pt", "dnn", tank, 7, tmp_path, False)
+    made = evaluate_cli._holdout_checkpoint(tmp_path / "missing.pt", "dnn", tank, 7, tmp_path, False)
     ckpt = ckpt_mod.read(made, kind="dnn")
     assert ckpt["training"]["seed"] == 7 and ckpt["training"]["holdout"] is True
     assert "seed 7" in capsys.readouterr().out
-    assert evaluate._holdout_checkpoint(made, "dnn", tank, 8, tmp_path / "other", False) == made
+    assert evaluate_cli._holdout_checkpoint(made, "dnn", tank, 8, tmp_path / "other", False) == made

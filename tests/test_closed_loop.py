@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import math
 
 import numpy as np
 import pytest
 
 from controllers.pid import PIDConfig
-from finsim import closed_loop as cl
+from finsim import experiment as cl
+from finsim.experiment.sweep import closed_loop_point
 from finsim.forward import SymmetricForwardModel
 
 
@@ -104,30 +104,6 @@ def test_default_gains_reach_and_hold_targets():
     assert np.sqrt(np.mean(err**2)) < cfg.position_noise_m
 
 
-def test_point_mass_terminal_speed_closed_form():
-    # Constant thrust 1 N (mean of a flat history), drag c1 v + c2 v^2 = T at terminal speed.
-    class Flat(SymmetricForwardModel):
-        def _positive_thrust_history_n(self, g):
-            return np.ones((len(g), 50))
-
-    veh = cl.PointMassVehicle()
-    plant = cl.PointMassPlant(Flat(), veh, 0.002, 10, 0.0, np.random.default_rng(0))
-    for _ in range(60):
-        out = plant.step(np.array([30.0, 30.0, 1.0, 0.0]))
-    c1, c2 = veh.drag_linear_n_s_m, veh.drag_quadratic_n_s2_m2
-    v_term = (-c1 + math.sqrt(c1 * c1 + 4 * c2 * 1.0)) / (2 * c2)
-    assert out.velocity_m_s == pytest.approx(v_term, rel=1e-6)
-
-
-def test_point_mass_vehicle_matches_the_mujoco_vehicle():
-    env_mod = pytest.importorskip("finsim.env")
-    sp = env_mod.UUVEnv(env_mod.EnvConfig(plant="blade-element")).surge_parameters()
-    veh = cl.PointMassVehicle()
-    assert veh.effective_mass_kg == pytest.approx(sp.effective_mass_kg, rel=1e-3)
-    assert veh.drag_linear_n_s_m == pytest.approx(sp.drag_linear_n_s_m, rel=1e-3)
-    assert veh.drag_quadratic_n_s2_m2 == pytest.approx(sp.drag_quadratic_n_s2_m2, rel=1e-3)
-
-
 @pytest.mark.parametrize("kw, match", [
     (dict(pid=None), "pid"),
     (dict(position_noise_m=-0.01), "position_noise_m"),
@@ -206,16 +182,30 @@ def test_grid_merges_runs_in_order_and_plots(tmp_path):
     assert summaries[0].physics_steps > 0 and summaries[0].sim_time_s > 0
 
 
-def test_sweep_point_uses_the_gains():
-    out = cl.sweep_point({"kp": 1.0, "ki": 0.0, "kd": 2.0, "searcher": "gps", "w_t": 1.0, "seed": 1,
-                          "plant": "point-mass", "n_targets": 1, "cycles_per_target": 2})
-    assert out["n_cycles"] == 2 and out["searcher"] == "gps" and out["w_t"] == 1.0
+def test_sweep_point_uses_the_gains(monkeypatch):
+    from finsim.experiment import loop
+
+    seen = {}
+    real = loop.run_closed_loop
+
+    def spy(config, searcher, w_t, **kw):
+        seen.update(config=config, searcher=searcher, w_t=w_t)
+        return real(config, searcher, w_t, **kw)
+
+    monkeypatch.setattr(loop, "run_closed_loop", spy)
+    point = {"kp": 1.0, "ki": 0.0, "kd": 2.0, "searcher": "gps", "w_t": 1.0, "seed": 1,
+             "plant": "point-mass", "n_targets": 1, "cycles_per_target": 2, "forward_model": "analytic"}
+    out = closed_loop_point(point)
+    pid = seen["config"].pid
+    assert (pid.kp_n_per_m, pid.ki_n_per_m_s, pid.kd_n_s_per_m) == (1.0, 0.0, 2.0)
+    assert seen["searcher"] == "gps" and seen["w_t"] == 1.0 and seen["config"].seed == 1
+    assert out["physics_steps"] > 0
     with pytest.raises(ValueError, match="unknown key"):
-        cl.sweep_point({"kq": 1.0, "plant": "point-mass"})
+        closed_loop_point({**point, "kq": 1.0})
 
 
 def test_sensor_noise_setting_reaches_the_kalman_filter():
-    from finsim.closed_loop import config_from_dict
+    from finsim.experiment.config import config_from_dict
 
     cfg = config_from_dict({"position_noise_m": 0.2})
     assert cfg.kalman.position_noise_m == 0.2
@@ -228,7 +218,7 @@ def test_sensor_noise_setting_reaches_the_kalman_filter():
 @pytest.mark.parametrize("bad", [{"weights": (0.95, 0.95)}, {"weights": (0.9, 0.9000001)},
                                  {"searchers": ("gps", "gps")}])
 def test_repeated_runs_are_rejected_before_they_share_a_csv(bad):
-    from finsim.closed_loop import ClosedLoopConfig
+    from finsim.experiment.config import ClosedLoopConfig
 
     with pytest.raises(ValueError, match="twice|equal"):
         ClosedLoopConfig(**bad)

@@ -8,7 +8,9 @@ import csv
 import numpy as np
 import pytest
 
-from finsim import synthetic
+from finsim.cli import synthetic as synthetic_cli
+from finsim.experiment import synthetic
+from finsim.surrogate import resolve_forward_model
 
 
 def test_requests_stay_in_range_with_bounded_steps():
@@ -41,7 +43,7 @@ def test_bad_dt_max_is_value_error(dt):
 
 def _args(tmp_path, **kw):
     parser = argparse.ArgumentParser()
-    synthetic.add_arguments(parser)
+    synthetic_cli.add_arguments(parser)
     argv = ["--model", "analytic", "--searchers", "mc,gps,map", "--n-requests", "3",
             "--out", str(tmp_path)]
     for k, v in kw.items():
@@ -51,7 +53,7 @@ def _args(tmp_path, **kw):
 
 def test_run_writes_csv_figure_and_chains_gaits(tmp_path, capsys, monkeypatch):
     monkeypatch.setenv("FINSIM_NO_PROGRESS", "1")
-    assert synthetic.run(_args(tmp_path)) == 0
+    assert synthetic_cli.run(_args(tmp_path)) == 0
     with open(tmp_path / "synthetic.csv") as fh:
         rows = list(csv.DictReader(fh))
     assert len(rows) == 3 * 3 * 10 * 3  # searchers x weights x data sets x requests
@@ -76,8 +78,8 @@ def test_run_writes_csv_figure_and_chains_gaits(tmp_path, capsys, monkeypatch):
 
 def test_run_rejects_bad_flags(tmp_path):
     with pytest.raises(ValueError, match="searcher"):
-        synthetic.run(_args(tmp_path, searchers="gps,anneal"))
+        synthetic_cli.run(_args(tmp_path, searchers="gps,anneal"))
     with pytest.raises(ValueError, match="weights"):
-        synthetic.run(_args(tmp_path, weights="1.5"))
+        synthetic_cli.run(_args(tmp_path, weights="1.5"))
     with pytest.raises(ValueError, match="--model"):
-        synthetic.load_forward_model(str(tmp_path / "missing.pt"))
+        resolve_forward_model(str(tmp_path / "missing.pt"), "--model")

@@ -16,7 +16,7 @@ import textwrap
 import numpy as np
 import pytest
 
-from finsim import render
+from finsim import glbackend, render
 
 
 def available_backend() -> str | None:
@@ -52,9 +52,9 @@ def restore_gl_env(monkeypatch):
 def test_missing_osmesa_names_the_package(monkeypatch):
     monkeypatch.setattr(ctypes.util, "find_library", lambda name: None)
     monkeypatch.setenv("MUJOCO_GL", "osmesa")
-    with pytest.raises(render.RenderBackendError,
+    with pytest.raises(glbackend.RenderBackendError,
                        match=r"apt-get install -y libosmesa6 \(or use --gl egl\)"):
-        render.select_backend("osmesa")
+        glbackend.select_backend("osmesa")
 
 
 def test_cli_without_osmesa_prints_the_hint_and_fails(monkeypatch, capsys, tmp_path):
@@ -74,9 +74,9 @@ def test_backend_must_be_chosen_before_mujoco_is_imported(monkeypatch):
     monkeypatch.setitem(sys.modules, "mujoco", object())  # as if already imported
     monkeypatch.setenv("MUJOCO_GL", "egl")
     monkeypatch.setattr(ctypes.util, "find_library", lambda name: "lib" + name + ".so")
-    with pytest.raises(render.RenderBackendError, match="already imported with MUJOCO_GL=egl"):
-        render.select_backend("osmesa")
-    assert render.select_backend("egl") == "egl"  # the one already in use is fine
+    with pytest.raises(glbackend.RenderBackendError, match="already imported with MUJOCO_GL=egl"):
+        glbackend.select_backend("osmesa")
+    assert glbackend.select_backend("egl") == "egl"  # the one already in use is fine
 
 
 def test_select_backend_sets_the_environment(monkeypatch):
@@ -87,13 +87,13 @@ def test_select_backend_sets_the_environment(monkeypatch):
     monkeypatch.delenv("PYOPENGL_PLATFORM", raising=False)
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
-    assert render.default_backend() == "osmesa"  # headless default
-    assert render.select_backend(None) == "osmesa"
+    assert glbackend.default_backend() == "osmesa"  # headless default
+    assert glbackend.select_backend(None) == "osmesa"
     assert os.environ["MUJOCO_GL"] == os.environ["PYOPENGL_PLATFORM"] == "osmesa"
     with pytest.raises(ValueError, match="--gl = 'vulkan'"):
-        render.select_backend("vulkan")
-    with pytest.raises(render.RenderBackendError, match="needs a display"):
-        render.select_backend("glfw")
+        glbackend.select_backend("vulkan")
+    with pytest.raises(glbackend.RenderBackendError, match="needs a display"):
+        glbackend.select_backend("glfw")
 
 
 @pytest.mark.parametrize("w, h", [(641, 360), (640, 8), (640.0, 360)])
@@ -174,8 +174,8 @@ def test_target_marker_is_drawn_where_the_target_is(tmp_path):
     out = tmp_path / "frames.npz"
     proc = run_py(f"""
         import numpy as np
-        from finsim import render
-        render.select_backend({GL!r})
+        from finsim import glbackend, render
+        glbackend.select_backend({GL!r})
         def state(target):
             return render.FrameState(0.5, 0.0, (0.5, -0.4, 0.5, -0.4), target, 1.0, 1.0,
                                      (40, 30, 1.5, 0.0))
@@ -241,7 +241,7 @@ def test_bad_flags_fail_before_anything_runs(tmp_path, capsys):
 
 
 def test_reverse_gait_runs_the_folded_gait_with_pitch_negated():
-    """As finsim.env does: the motors run (s, p, f, o) and the pitch history is negated."""
+    """As finsim.plant.mujoco_vehicle does: the motors run (s, p, f, o) and the pitch history is negated."""
     fwd = constant_acceleration_recording(periods=(0.8,))
     rev = dataclasses.replace(fwd, gaits=np.array([[-40.0, -30.0, 1.25, -0.0]]))
     times = np.linspace(0, 0.8, 9)[:-1]
@@ -254,16 +254,16 @@ def test_reverse_gait_runs_the_folded_gait_with_pitch_negated():
 def test_recording_of_the_mujoco_plant_matches_the_closed_loop_rows(tmp_path):
     """record_run on the MuJoCo surrogate plant: boundaries are the rows' states.
 
-    In a subprocess: finsim.env imports dm_control, which sets up its GL platform at
+    In a subprocess: finsim.plant.mujoco_vehicle imports dm_control, which sets up its GL platform at
     import, as finsim render does after select_backend.
     """
     pytest.importorskip("dm_control", reason="dm_control is not installed")
     out = tmp_path / "rec.npz"
     proc = run_py(f"""
         import numpy as np
-        from finsim import render
-        render.select_backend({GL!r})
-        from finsim import closed_loop, surrogate
+        from finsim import glbackend, render
+        glbackend.select_backend({GL!r})
+        from finsim import experiment as closed_loop, surrogate
         config = closed_loop.ClosedLoopConfig(n_targets=1, cycles_per_target=2, seed=4,
                                               searchers=("gps",), weights=(0.95,))
         model = surrogate.load_default()

@@ -1,4 +1,4 @@
-"""Tests of finsim.sweep: config expansion, stable ids, local and Ray engines, resume."""
+"""Tests of finsim.experiment.sweep: config expansion, stable ids, local and Ray engines, resume."""
 
 from __future__ import annotations
 
@@ -12,7 +12,8 @@ import textwrap
 import numpy as np
 import pytest
 
-from finsim import sweep
+from finsim.experiment import sweep
+from finsim.surrogate import resolve_forward_model
 
 # A cheap, deterministic run function with a known answer: loss is a paraboloid in the
 # gains with its minimum at kp = 1, kd = 2, plus ki and a seed term.
@@ -356,7 +357,7 @@ def test_real_tiny_closed_loop_point(tmp_path):
 
 def test_bad_forward_model_name():
     with pytest.raises(ValueError, match="forward_model = 'lstmm'"):
-        sweep.make_forward_model("lstmm")
+        resolve_forward_model("lstmm", "[run] forward_model")
 
 
 def test_a_cut_off_first_line_is_not_appended_to_without_resume(tmp_path, fake_module):

@@ -56,7 +56,7 @@ def test_file_round_trip(small, tmp_path):
     d = tank.load(p)
     for name in ("gaits",) + tank.HISTORY_FIELDS:
         np.testing.assert_array_equal(getattr(d, name), getattr(small, name))
-    assert d.seed == 0 and d.sha256() == small.sha256() == d.data_hash
+    assert d.seed == 0 and d.sha256() == small.sha256()
     assert d.metadata["fin"] == dataclasses.asdict(hydro.DEFAULT_FIN)
     assert d.metadata["load_cell_cutoff_hz"] == 15.0
     assert d.metadata["schema_version"] == tank.SCHEMA_VERSION

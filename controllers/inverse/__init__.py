@@ -44,35 +44,27 @@ def make_searcher(name: str, forward_model, **options) -> Searcher:
     Raises:
       ValueError: unknown name (the message lists the names) or a bad option (named).
     """
-    classes = {"mc": MonteCarloSearcher, "hjps": PatternSearcher,
-               "gps": GeneralizedPatternSearcher, "map": ThrustMapSearcher,
-               "nelder-mead": ScipySearcher, "powell": ScipySearcher,
-               "pymoo-ps": PymooPatternSearcher}
-    if name in classes:
-        allowed = set()
-        for cls in classes[name].__mro__:
-            if "__init__" in vars(cls):
-                allowed |= set(inspect.signature(cls.__init__).parameters)
-        allowed -= {"self", "forward_model", "common", "method"}
-        unknown = sorted(set(options) - allowed)
-        if unknown:
-            raise ValueError(f"{name}: unknown option(s) {', '.join(unknown)}; "
-                             f"allowed: {', '.join(sorted(allowed))}")
-    if name == "mc":
-        return MonteCarloSearcher(forward_model, **options)
-    if name == "hjps":
-        return PatternSearcher(forward_model, **options)
-    if name == "gps":
-        return GeneralizedPatternSearcher(forward_model, **options)
-    if name == "map":
-        return ThrustMapSearcher(forward_model, **options)
-    if name == "nelder-mead":
-        return ScipySearcher(forward_model, method="Nelder-Mead", **options)
-    if name == "powell":
-        return ScipySearcher(forward_model, method="Powell", **options)
-    if name == "pymoo-ps":
-        return PymooPatternSearcher(forward_model, **options)
-    raise ValueError(f"unknown searcher {name!r}; choose from {', '.join(SEARCHERS)}")
+    if name not in _CLASSES:
+        raise ValueError(f"unknown searcher {name!r}; choose from {', '.join(SEARCHERS)}")
+    cls, fixed = _CLASSES[name]
+    allowed = set()
+    for c in cls.__mro__:
+        if "__init__" in vars(c):
+            allowed |= set(inspect.signature(c.__init__).parameters)
+    allowed -= {"self", "forward_model", "common", "method"}
+    unknown = sorted(set(options) - allowed)
+    if unknown:
+        raise ValueError(f"{name}: unknown option(s) {', '.join(unknown)}; "
+                         f"allowed: {', '.join(sorted(allowed))}")
+    return cls(forward_model, **fixed, **options)
+
+
+# name -> (class, the keyword arguments the name fixes)
+_CLASSES = {"mc": (MonteCarloSearcher, {}), "hjps": (PatternSearcher, {}),
+            "gps": (GeneralizedPatternSearcher, {}), "map": (ThrustMapSearcher, {}),
+            "nelder-mead": (ScipySearcher, {"method": "Nelder-Mead"}),
+            "powell": (ScipySearcher, {"method": "Powell"}),
+            "pymoo-ps": (PymooPatternSearcher, {})}
 
 
 __all__ = ["make_searcher", "SearchResult", "Objective", "Searcher", "SEARCHERS",

@@ -73,14 +73,9 @@ def tank_hash(tank) -> str:
 
 
 def full_tank_hash(tank) -> str | None:
-    """The tank object's own hash (``sha256()`` or ``data_hash``), or None without one."""
+    """The tank object's own hash (its ``sha256()``), or None without one."""
     own = getattr(tank, "sha256", None)
-    if callable(own):
-        return str(own())
-    own = getattr(tank, "data_hash", None)
-    if own is not None:
-        return str(own() if callable(own) else own)
-    return None
+    return str(own()) if callable(own) else None
 
 
 def check_tank(tank) -> None:

@@ -15,12 +15,11 @@ epochs, z-scored inputs. Where the paper is silent (see ``docs/surrogate.md``):
   (ff = 1.25 Hz, offset 0, stroke or pitch amplitude 25 deg).
 
 ``--config FILE.toml`` supplies defaults for the flags (keys as the flags, ``_`` for
-``-``; :mod:`finsim.cliconfig`); a flag given on the command line wins.
+``-``; :mod:`finsim.cli.config`); a flag given on the command line wins.
 """
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import math
 from pathlib import Path
@@ -29,10 +28,10 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from finsim.paths import CHECKPOINT_DIR
 from finsim.surrogate import checkpoint as ckpt_mod
 from finsim.surrogate import data as data_mod
 from finsim.surrogate.models import DNNThrust, LSTMThrust
+from finsim.threads import torch_threads
 
 DEFAULT_EPOCHS = {"lstm": 150, "dnn": 500}  # paper
 
@@ -91,16 +90,11 @@ def train(tank, config: TrainConfig, description: str = "", progress: bool = Tru
     z = data_mod.ZScore.fit(x, y)
     xt = torch.tensor(z.inputs(x), dtype=torch.float32)
     yt = torch.tensor(z.targets(y), dtype=torch.float32)
-    threads = torch.get_num_threads()
-    torch.set_num_threads(config.threads)
-    try:
-        with torch.random.fork_rng(devices=[]):
-            torch.manual_seed(config.seed)
-            module = LSTMThrust() if config.kind == "lstm" else DNNThrust()
-            gen = torch.Generator().manual_seed(config.seed)
-            losses = _fit(module, xt, yt, config, gen, progress)
-    finally:
-        torch.set_num_threads(threads)
+    with torch_threads(config.threads), torch.random.fork_rng(devices=[]):
+        torch.manual_seed(config.seed)
+        module = LSTMThrust() if config.kind == "lstm" else DNNThrust()
+        gen = torch.Generator().manual_seed(config.seed)
+        losses = _fit(module, xt, yt, config, gen, progress)
     module.eval()
     ckpt = {
         "format": ckpt_mod.FORMAT, "version": ckpt_mod.VERSION, "kind": config.kind,
@@ -183,93 +177,3 @@ def load_tank(path: str | Path | None, seed: int = 0, progress: bool = False):
 
 
 # Options a --config TOML may set (keys as the flags, ``_`` for ``-``); the flag wins.
-# ``epochs`` None: the paper's count for the kind (DEFAULT_EPOCHS).
-_TC = TrainConfig("lstm", 1)
-CLI_DEFAULTS = {"data": None, "data_seed": 0, "epochs": None, "seed": _TC.seed, "lr": _TC.lr,
-                "lr_final_fraction": _TC.lr_final_fraction, "batch_size": _TC.batch_size,
-                "mean_weight": _TC.mean_weight, "inputs": _TC.inputs, "holdout": False, "out": None,
-                "loss_png": None, "threads": _TC.threads, "no_progress": False}
-del _TC
-
-
-def _cli_getters():
-    from finsim import cliconfig as cc
-
-    return {"data": cc.path(), "data_seed": cc.integer(minimum=0), "epochs": cc.integer(minimum=1),
-            "seed": cc.integer(minimum=0), "lr": cc.number(minimum=0, exclusive_minimum=True),
-            "lr_final_fraction": cc.number(minimum=0, maximum=1, exclusive_minimum=True),
-            "batch_size": cc.integer(minimum=1), "mean_weight": cc.number(minimum=0),
-            "inputs": cc.string(choices=data_mod.INPUT_SOURCES), "holdout": cc.boolean(),
-            "out": cc.path(), "loss_png": cc.path(), "threads": cc.integer(minimum=1),
-            "no_progress": cc.boolean()}
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from finsim import cliconfig, cliutil
-
-    parser.add_argument("kind", choices=tuple(DEFAULT_EPOCHS), help="which model to train")
-    cliutil.add_config_argument(parser, what="defaults for the flags below (keys as the flags, "
-                                "_ for -, e.g. mean_weight = 5.0)")
-    parser.add_argument("--data", type=Path, metavar="PATH",
-                        help="tank data file, .npz or .csv (default: the virtual tank of --data-seed)")
-    parser.add_argument("--data-seed", type=int,
-                        help="seed of the default virtual tank data (integer >= 0, dimensionless)")
-    parser.add_argument("--epochs", type=int,
-                        help="passes over the training set, epochs (default: lstm 150, dnn 500, as the paper)")
-    cliutil.add_seed_argument(parser, what="the initial weights and the shuffling")
-    parser.add_argument("--lr", type=float,
-                        help="initial Adam learning rate, dimensionless (the loss is in z-score units); "
-                             "cosine decay to --lr-final-fraction of it")
-    parser.add_argument("--lr-final-fraction", type=float,
-                        help="final over initial learning rate, dimensionless, in (0, 1]")
-    parser.add_argument("--batch-size", type=int, help="mini-batch size, samples per Adam step")
-    parser.add_argument("--mean-weight", type=float,
-                        help="LSTM loss: weight of the cycle-mean error beside the history error, "
-                             "dimensionless (0: history only)")
-    parser.add_argument("--inputs", choices=data_mod.INPUT_SOURCES,
-                        help="LSTM input histories: the tank's measured angles, one sample per cycle, "
-                             "or the motor model's")
-    parser.add_argument("--holdout", action="store_true", help="train without the paper's holdout gaits")
-    parser.add_argument("--out", type=Path, metavar="PATH",
-                        help="checkpoint file to write (default finsim/checkpoints/<kind>_default.pt "
-                             "or _holdout.pt)")
-    parser.add_argument("--loss-png", type=Path, metavar="PATH",
-                        help="loss-curve PNG file (default: loss_<out stem>.png beside the checkpoint)")
-    parser.add_argument("--threads", type=int, help="torch CPU threads while training, count")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-    cliconfig.add_config_defaults(parser, CLI_DEFAULTS)
-
-
-def options(args: argparse.Namespace) -> argparse.Namespace:
-    """The run's options: flags, else ``--config`` keys, else :data:`CLI_DEFAULTS`."""
-    from finsim import cliconfig
-
-    return cliconfig.resolve(args, CLI_DEFAULTS, _cli_getters(), seeds=("seed", "data_seed"))
-
-
-def train_config(opts: argparse.Namespace) -> TrainConfig:
-    """The :class:`TrainConfig` of resolved options (see :func:`options`); validates them."""
-    return TrainConfig(kind=opts.kind, epochs=opts.epochs or DEFAULT_EPOCHS[opts.kind], seed=opts.seed,
-                       lr=opts.lr, lr_final_fraction=opts.lr_final_fraction,
-                       batch_size=opts.batch_size, mean_weight=opts.mean_weight,
-                       inputs=opts.inputs, holdout=opts.holdout, threads=opts.threads)
-
-
-def run(args: argparse.Namespace) -> int:
-    from finsim import cliconfig
-
-    args = options(args)
-    config = train_config(args)  # validated before the tank data is loaded
-    show = cliconfig.progress_enabled(args.no_progress)
-    tank, description = load_tank(args.data, args.data_seed, progress=show)
-    out = Path(args.out) if args.out else CHECKPOINT_DIR / f"{args.kind}_{'holdout' if args.holdout else 'default'}.pt"
-    ckpt, losses = train(tank, config, description=description, progress=show)
-    ckpt_mod.save(out, ckpt)
-    png = Path(args.loss_png) if args.loss_png else out.with_name(f"loss_{out.stem}.png")
-    plot_losses(losses, png, f"{args.kind} training loss ({ckpt['data']['train_gaits']} gaits)")
-    m = ckpt["metrics"]
-    print(f"wrote {out} ({out.stat().st_size / 1024:.0f} KiB) and {png}")
-    print(f"final loss {m['final_loss']:.4g}; mean average-thrust error on training gaits "
-          f"{m['train_mean_abs_error_n']:.4f} N"
-          + (f"; on held-out gaits {m['holdout_mean_abs_error_n']:.4f} N" if args.holdout else ""))
-    return 0

@@ -1,5 +1,5 @@
 <mujoco>
-  <!-- Target marker (mocap: finsim.env.UUVEnv.set_target_m moves it) and the top view. -->
+  <!-- Target marker (mocap: finsim.plant.mujoco_vehicle.UUVEnv.set_target_m moves it) and the top view. -->
   <worldbody>
     <camera name="top" mode="fixed" pos="5 0 7" xyaxes="1 0 0 0 1 0" fovy="60"/>
     <body name="target" mocap="true" pos="0 0 0">

@@ -5,7 +5,7 @@
   <include file="uuv_materials.xml"/>
 
   <!-- MuJoCo's own fluid model stays off (density/viscosity 0): finsim applies the hull
-       drag and the fin loads itself (finsim.env), with the coefficients of README.md.
+       drag and the fin loads itself (finsim.plant.mujoco_vehicle), with the coefficients of README.md.
        Gravity is on; every body has gravcomp="1", the buoyancy of a neutrally buoyant
        body whose centre of buoyancy is its centre of mass. -->
   <option timestep="0.002" integrator="implicitfast">

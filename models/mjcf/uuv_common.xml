@@ -38,7 +38,7 @@
   </default>
 
   <custom>
-    <!-- Vehicle constants finsim.env reads by name (units in the names). -->
+    <!-- Vehicle constants finsim.plant.mujoco_vehicle reads by name (units in the names). -->
     <numeric name="water_density_kg_m3" data="1000"/>
     <numeric name="hull_drag_quadratic_n_s2_m2" data="1.767"/>
   </custom>

@@ -2,7 +2,7 @@
   <!-- The same vehicle with six degrees of freedom: three slides along world x, y, z
        (each with its own added mass as armature) and a ball joint for attitude. The
        slides are world-fixed, so the added masses are exact only near level attitude;
-       see README.md. Surge keeps the name hull_surge, so finsim.env drives both files
+       see README.md. Surge keeps the name hull_surge, so finsim.plant.mujoco_vehicle drives both files
        alike. -->
   <include file="uuv_common.xml"/>
   <include file="uuv_materials.xml"/>

@@ -1,6 +1,7 @@
-"""The ``finsim`` command: one subcommand per job.
+"""The ``finsim`` command: one subcommand per job, the only place that parses arguments.
 
-Each subcommand lives in its own module, which defines
+Each subcommand lives in its own module ``finsim/cli/<command>.py``, which parses its
+flags into the typed configs of the library and calls library functions; it defines
 
 * ``add_arguments(parser: argparse.ArgumentParser) -> None`` and
 * ``run(args: argparse.Namespace) -> int`` (the exit code),
@@ -17,15 +18,15 @@ import sys
 
 # name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
-    "tank": ("finsim.tank", "run the virtual test tank over the 864-gait grid and write the data file"),
-    "train": ("finsim.surrogate.train", "train the LSTM or DNN gait-to-thrust forward model"),
-    "evaluate": ("finsim.surrogate.evaluate", "evaluate the forward models beside the paper's numbers"),
-    "export": ("finsim.surrogate.export", "export a forward model (onnx)"),
-    "synthetic": ("finsim.synthetic", "inverse-model benchmark on the paper's synthetic thrust requests"),
-    "closed-loop": ("finsim.closed_loop", "PID position control over 100 random targets in MuJoCo"),
-    "reproduce": ("finsim.reproduce", "the main job: tank, forward models, synthetic and closed-loop results"),
-    "render": ("finsim.render", "render a closed-loop run to MP4 offscreen"),
-    "sweep": ("finsim.sweep", "controller-gain sweep, locally or on a Ray cluster"),
+    "tank": ("finsim.cli.tank", "run the virtual test tank over the 864-gait grid and write the data file"),
+    "train": ("finsim.cli.train", "train the LSTM or DNN gait-to-thrust forward model"),
+    "evaluate": ("finsim.cli.evaluate", "evaluate the forward models beside the paper's numbers"),
+    "export": ("finsim.cli.export", "export a forward model (onnx)"),
+    "synthetic": ("finsim.cli.synthetic", "inverse-model benchmark on the paper's synthetic thrust requests"),
+    "closed-loop": ("finsim.cli.closed_loop", "PID position control over 100 random targets in MuJoCo"),
+    "reproduce": ("finsim.cli.reproduce", "the main job: tank, forward models, synthetic and closed-loop results"),
+    "render": ("finsim.cli.render", "render a closed-loop run to MP4 offscreen"),
+    "sweep": ("finsim.cli.sweep", "controller-gain sweep, locally or on a Ray cluster"),
 }
 
 
@@ -66,7 +67,3 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, FileNotFoundError) as exc:  # user errors: a message, not a traceback
         print(f"finsim {name}: error: {exc}", file=sys.stderr)
         return 2
-
-
-if __name__ == "__main__":
-    sys.exit(main())

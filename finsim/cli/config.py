@@ -1,6 +1,6 @@
 """``--config`` defaults for a subcommand's own flags: TOML first, command line wins.
 
-Not a step of the data flow; CLI plumbing on top of :mod:`finsim.cliutil`, used by
+Part of the CLI shell; built on :mod:`finsim.checks`, used by
 ``finsim tank``, ``train``, ``evaluate``, ``export`` and ``synthetic``, whose config file
 is one flat TOML table with a key per flag (the flag's name without ``--`` and with
 ``_`` for ``-``)::
@@ -30,7 +30,7 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
-from finsim import cliutil
+from finsim import checks
 
 # (table, key, source) -> the validated value
 Getter = Callable[[Mapping[str, Any], str, Any], Any]
@@ -40,24 +40,24 @@ Getter = Callable[[Mapping[str, Any], str, Any], Any]
 def number(minimum: float | None = None, maximum: float | None = None,
            exclusive_minimum: bool = False) -> Getter:
     """A finite number within ``[minimum, maximum]`` (``> minimum`` if exclusive)."""
-    return lambda t, k, src: cliutil.get_number(t, k, "", source=src, minimum=minimum,
+    return lambda t, k, src: checks.get_number(t, k, "", source=src, minimum=minimum,
                                                 maximum=maximum, exclusive_minimum=exclusive_minimum)
 
 
 def integer(minimum: int | None = None, maximum: int | None = None) -> Getter:
     """An integer within ``[minimum, maximum]``."""
-    return lambda t, k, src: cliutil.get_int(t, k, "", source=src, minimum=minimum, maximum=maximum)
+    return lambda t, k, src: checks.get_int(t, k, "", source=src, minimum=minimum, maximum=maximum)
 
 
 def string(choices=None) -> Getter:
     """A string, one of ``choices`` when given."""
-    return lambda t, k, src: cliutil.get_str(t, k, "", source=src, choices=choices)
+    return lambda t, k, src: checks.get_str(t, k, "", source=src, choices=choices)
 
 
 def path() -> Getter:
     """A non-empty string, returned as :class:`pathlib.Path`."""
     def get(t, k, src):
-        value = cliutil.get_str(t, k, "", source=src)
+        value = checks.get_str(t, k, "", source=src)
         if not value:
             raise ValueError(f"{_where(src)}: {k} = {value!r}: must be a non-empty path")
         return Path(value)
@@ -95,12 +95,6 @@ def comma_list(item: Callable[[Any], Any] = str, what: str = "strings") -> Gette
     return get
 
 
-def progress_enabled(no_progress: bool) -> bool:
-    """Show a progress bar: not ``--no-progress`` and ``FINSIM_NO_PROGRESS`` unset or ``0``
-    (the rule of :func:`finsim.cliutil.progress`, for library functions that take a flag)."""
-    return not no_progress and os.environ.get("FINSIM_NO_PROGRESS", "") in ("", "0")
-
-
 def _where(source) -> str:
     return repr(str(source)) if source is not None else "config"
 
@@ -134,7 +128,7 @@ def resolve(args: argparse.Namespace, defaults: Mapping[str, Any],
     ``getters`` names the keys allowed in the file and validates each (see
     :func:`number`, :func:`integer`, ...). Works on a namespace from a parser without
     :func:`add_config_defaults` too (every option then counts as given). Each option
-    named in ``seeds`` must end up an integer >= 0 (``cliutil.check_seed``).
+    named in ``seeds`` must end up an integer >= 0 (``checks.check_seed``).
 
     Raises:
       FileNotFoundError: the config file does not exist.
@@ -143,11 +137,11 @@ def resolve(args: argparse.Namespace, defaults: Mapping[str, Any],
     values = dict(defaults)
     source: str | os.PathLike | None = getattr(args, "config", None)
     if source is not None:
-        table = cliutil.load_toml(source)
-        cliutil.check_keys(table, getters, "", source)
+        table = checks.load_toml(source)
+        checks.check_keys(table, getters, "", source)
         for key in table:
             values[key] = getters[key](table, key, source)
     values.update(vars(args))  # what the command line gave
     for name in seeds:
-        cliutil.check_seed(values[name], "--" + name.replace("_", "-"))
+        checks.check_seed(values[name], "--" + name.replace("_", "-"))
     return argparse.Namespace(**values)

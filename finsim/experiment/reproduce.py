@@ -7,7 +7,7 @@ Not a step of the data flow: it runs all of them in order and collects the resul
 2. The shipped forward models (``finsim/checkpoints``) and the forward-model table beside
    the paper (``finsim.surrogate.evaluate.evaluate``) with the Figure-4 PNG.
 3. The synthetic inverse-model benchmark (``finsim synthetic``: CSV, summary, Figure 3).
-4. The closed-loop experiment (``finsim.closed_loop.run_grid``: every searcher x the three
+4. The closed-loop experiment (:func:`finsim.experiment.grid.run_grid`: every searcher x the three
    weights on the surrogate plant, Table 3, Figures 5 and 6), on ``--workers`` processes
    with one torch thread each.
 5. ``summary.md``: every table, the wall time of each part, the closed loop's physics
@@ -19,33 +19,13 @@ searchers, one weight) for a smoke test; the sizes can also be set one by one.
 
 from __future__ import annotations
 
-import argparse
-import dataclasses
 import os
 import time
 from pathlib import Path
 
-from finsim import cliutil
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    cliutil.add_seed_argument(parser, what="the tank noise, the synthetic requests and the closed loop")
-    cliutil.add_out_argument(parser, "results", what="results folder")
-    parser.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1),
-                        help="worker processes for the closed-loop runs")
-    parser.add_argument("--plant", default="surrogate", choices=("surrogate", "blade-element", "point-mass"),
-                        help="closed-loop plant")
-    parser.add_argument("--searchers", default=None,
-                        help="comma-separated searchers for the closed loop and the synthetic "
-                             "benchmark (default mc,hjps,gps,map; the peers run in "
-                             "`finsim synthetic`)")
-    parser.add_argument("--targets", type=int, default=None, help="closed-loop targets (paper: 100)")
-    parser.add_argument("--cycles-per-target", type=int, default=None,
-                        help="closed-loop flapping cycles per target (paper: 15)")
-    parser.add_argument("--synthetic-requests", type=int, default=None,
-                        help="requests per synthetic data set (paper: 100)")
-    parser.add_argument("--quick", action="store_true",
-                        help="tiny sizes for a smoke test (not the paper's experiment)")
+from finsim.experiment.config import ClosedLoopConfig
+from finsim.experiment.grid import run_grid
+from finsim.experiment.report import write_outputs
 
 
 def _csv_markdown(path: Path) -> str:
@@ -75,29 +55,16 @@ def _write(path: Path, text: str) -> None:
     path.write_text(text)
 
 
-def run(args: argparse.Namespace) -> int:
-    from finsim import closed_loop as cl
+def reproduce(config: ClosedLoopConfig, out: str | os.PathLike, workers: int, n_requests: int,
+              quick: bool = False, out_label: str | os.PathLike | None = None) -> dict:
+    """Every part (see the module docstring) into folder ``out``; ``config`` is the
+    closed loop's (its seed seeds every part), ``n_requests`` the synthetic set size.
 
-    seed = cliutil.check_seed(args.seed)
-    if args.workers < 1:
-        raise ValueError(f"--workers = {args.workers}: must be >= 1")
-    n_targets = args.targets if args.targets is not None else (2 if args.quick else 100)
-    cycles = args.cycles_per_target if args.cycles_per_target is not None else (3 if args.quick else 15)
-    n_requests = (args.synthetic_requests if args.synthetic_requests is not None
-                  else (5 if args.quick else 100))
-    searchers = (tuple(s.strip() for s in args.searchers.split(",") if s.strip())
-                 if args.searchers else (("mc", "gps") if args.quick else cl.DEFAULT_SEARCHERS))
-    weights = (1.0,) if args.quick else cl.DEFAULT_WEIGHTS
-    # Validate the closed-loop configuration before anything runs.
-    config = cl.ClosedLoopConfig(seed=seed, n_targets=n_targets, cycles_per_target=cycles,
-                                 searchers=searchers, weights=weights, plant=args.plant)
-    if n_requests < 1:
-        raise ValueError(f"--synthetic-requests = {n_requests}: must be >= 1")
-
-    import torch
-
-    torch.set_num_threads(1)  # one core per process, as onboard; see docs/benchmarks.md
-    out = Path(args.out)
+    Returns the run-time table (``timing_md``), ``physics_steps``,
+    ``closed_loop_wall_s``, ``sim_time_s`` and ``summary_path``.
+    """
+    out_label = out if out_label is None else out_label
+    out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     timings: dict[str, float] = {}
     sections: list[str] = []
@@ -107,11 +74,11 @@ def run(args: argparse.Namespace) -> int:
     from finsim import tank as tank_mod
 
     t0 = time.perf_counter()
-    tank = tank_mod.default_data(seed=seed, progress=True)
+    tank = tank_mod.default_data(seed=config.seed, progress=True)
     tank_mod.plot_mean_thrust(tank, out / "tank_mean_thrust.png")
     timings["tank data (cached) + figure"] = time.perf_counter() - t0
     sections.append(f"## Virtual tank\n\n{tank.n_gaits} gaits, seed {tank.seed} "
-                    f"(`{tank_mod.default_path(seed)}`); figure `tank_mean_thrust.png`.\n")
+                    f"(`{tank_mod.default_path(config.seed)}`); figure `tank_mean_thrust.png`.\n")
 
     # 2. Forward models and their table.
     from finsim import surrogate
@@ -137,11 +104,11 @@ def run(args: argparse.Namespace) -> int:
 
     t_syn = time.perf_counter()
     syn_argv = [sys.executable, "-m", "finsim.cli", "synthetic", "--out", str(out / "synthetic"),
-                "--seed", str(seed), "--n-requests", str(n_requests),
+                "--seed", str(config.seed), "--n-requests", str(n_requests),
                 # The paper's searchers and finsim's own; the SciPy/pymoo peers are left
                 # to `finsim synthetic` (they take most of its run time; docs/results.md).
-                "--searchers", ",".join(searchers)]
-    if args.quick:
+                "--searchers", ",".join(config.searchers)]
+    if quick:
         syn_argv += ["--weights", "1.0"]
     syn_log = open(out / "synthetic.log", "w")
     syn_proc = subprocess.Popen(syn_argv, stdout=syn_log, stderr=subprocess.STDOUT,
@@ -149,16 +116,16 @@ def run(args: argparse.Namespace) -> int:
 
     # 4. Closed loop.
     t0 = time.perf_counter()
-    forward_model = surrogate.load_default() if args.workers <= 1 else None
-    summaries = cl.run_grid(config, out / "closed_loop", workers=args.workers,
+    forward_model = surrogate.resolve_forward_model("default") if workers <= 1 else None
+    summaries = run_grid(config, out / "closed_loop", workers=workers,
                             forward_model=forward_model)
-    md = cl.write_outputs(config, summaries, out / "closed_loop")
+    md = write_outputs(config, summaries, out / "closed_loop")
     wall_cl = time.perf_counter() - t0
     timings["closed loop"] = wall_cl
     steps = sum(r.physics_steps for r in summaries)
     sim = sum(r.sim_time_s for r in summaries)
     sections.append(md.replace("## Closed loop", "## Closed loop (paper Table 3, Figures 5 and 6)", 1)
-                    + f"\nWhole closed loop on {args.workers} worker(s): {steps:,} physics steps, "
+                    + f"\nWhole closed loop on {workers} worker(s): {steps:,} physics steps, "
                       f"{sim:,.0f} s simulated in {wall_cl:.1f} s wall: "
                       f"{steps / wall_cl:,.0f} physics steps/s, real-time factor {sim / wall_cl:.1f}.\n")
 
@@ -174,13 +141,10 @@ def run(args: argparse.Namespace) -> int:
     timing_md = "\n".join(["## Run time", "", "| part | wall time (s) |", "|---|---|"]
                           + [f"| {k} | {v:.1f} |" for k, v in timings.items()]
                           + [f"| **total** | {total:.1f} |", ""])
-    cmd = "finsim reproduce --out " + str(args.out) + (" --quick" if args.quick else "")
-    head = (f"# finsim reproduction\n\nMade by `{cmd}` (seed {seed}, plant {config.plant}, "
+    cmd = "finsim reproduce --out " + str(out_label) + (" --quick" if quick else "")
+    head = (f"# finsim reproduction\n\nMade by `{cmd}` (seed {config.seed}, plant {config.plant}, "
             f"{config.n_targets} targets x {config.cycles_per_target} cycles, searchers "
             f"{', '.join(config.searchers)}, w_t {', '.join(f'{w:g}' for w in config.weights)}).\n")
     _write(out / "summary.md", "\n".join([head, timing_md] + sections))
-    print(timing_md)
-    print(f"closed loop: {steps:,} physics steps, {steps / wall_cl:,.0f} steps/s, "
-          f"real-time factor {sim / wall_cl:.1f}")
-    print(f"wrote {out / 'summary.md'}")
-    return 0
+    return {"timing_md": timing_md, "physics_steps": steps, "closed_loop_wall_s": wall_cl,
+            "sim_time_s": sim, "summary_path": out / "summary.md"}

@@ -1,4 +1,4 @@
-"""finsim.env: the MuJoCo vehicle driven one gait per cycle, against closed forms."""
+"""finsim.plant.mujoco_vehicle: the MuJoCo vehicle driven one gait per cycle, against closed forms."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import pytest
 
 from finsim import gait as gait_mod
 from finsim import hydro
-from finsim.env import (EnvConfig, PhysicsDivergedError, UUVEnv, scene_path)
+from finsim.plant.mujoco_vehicle import (EnvConfig, PhysicsDivergedError, UUVEnv, scene_path)
 from finsim.motor import DEFAULT_MOTOR
 
 C1 = 0.05  # linear hull drag, N/(m/s) (models/mjcf/uuv.xml hull_surge damping)

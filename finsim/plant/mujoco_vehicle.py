@@ -28,7 +28,7 @@ duration ``n dt`` (the flapping frequency realised is ``1 / (n dt)``, within ``d
 relative of ``ff``: 0.2 % at 2 Hz and 2 ms). The position sensor reads every
 ``sensor_period_s`` on the global step count (after step ``i`` when ``i`` is a multiple of
 ``sensor_period_s / dt``); a sensor period that is not a whole number of steps is a
-``ValueError`` at construction. This matches ``finsim.closed_loop``'s point-mass plant.
+``ValueError`` at construction (:mod:`finsim.plant.base`, shared with the point-mass plant).
 
 Fin servos: MuJoCo position actuators (``kp``, ``kv`` in the MJCF) lag a moving
 reference by ``tau = kv / kp`` to first order; the environment feeds each actuator the
@@ -74,7 +74,7 @@ index  name                min      max     unit
 (the positive half has offsets in -0.0625..0.125, the reverse half the mirror
 -0.125..0.0625; both amplitudes share a sign; :func:`finsim.gait.check_gaits`).
 
-Observation (:class:`CycleObservation`; :meth:`CycleObservation.as_vector` gives the
+Observation (:class:`finsim.plant.base.CycleObservation`; :meth:`CycleObservation.as_vector` gives the
 fixed-size part in this order):
 
 =====  ====================  ======  =====  =====  ==========================================
@@ -112,7 +112,10 @@ from dm_control import mujoco as dm_mujoco  # noqa: E402
 
 from finsim import gait as gait_mod
 from finsim import motor as motor_mod
+from finsim.checks import is_number as _is_number
 from finsim.paths import MJCF_DIR
+from finsim.plant.base import (CycleObservation, PositionSensor, SurgeParameters, check_whole_steps,
+                               steps_per_cycle, thrust_at_steps_n)
 
 PLANTS: Final = ("surrogate", "blade-element")
 MODELS: Final = {"surge": "scene.xml", "free": "scene_free.xml"}
@@ -125,7 +128,6 @@ TARGET_BODY: Final = "target"
 NEUTRAL_KEY: Final = "neutral"
 OBS_NAMES: Final = ("position_m", "velocity_m_s", "thrust_applied_n", "stroke_left_rad",
                     "pitch_left_rad", "stroke_right_rad", "pitch_right_rad")
-_RATIO_TOL: Final = 1e-9
 
 
 class PhysicsDivergedError(RuntimeError):
@@ -137,10 +139,6 @@ def scene_path(model: str = "surge") -> Path:
     if model not in MODELS:
         raise ValueError(f"model = {model!r}: unknown vehicle model; choose from {list(MODELS)}")
     return MJCF_DIR / MODELS[model]
-
-
-def _is_number(v) -> bool:
-    return isinstance(v, (int, float, np.floating, np.integer)) and not isinstance(v, bool)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -172,12 +170,7 @@ class EnvConfig:
             v = getattr(self, name)
             if not (_is_number(v) and math.isfinite(v) and 0 < v <= hi):
                 raise ValueError(f"EnvConfig.{name} = {v!r}: must be a finite number in (0, {hi:g}] s")
-        ratio = self.sensor_period_s / self.physics_dt_s
-        if abs(ratio - round(ratio)) > _RATIO_TOL * max(1.0, ratio) or round(ratio) < 1:
-            raise ValueError(
-                f"EnvConfig.sensor_period_s = {self.sensor_period_s!r} s is not a whole number "
-                f"of physics steps of physics_dt_s = {self.physics_dt_s!r} s (ratio {ratio:.6g}); "
-                "choose a multiple of the physics step")
+        check_whole_steps(self.sensor_period_s, self.physics_dt_s, "EnvConfig")
         for name in ("position_noise_m", "velocity_noise_m_s", "drag_scale"):
             v = getattr(self, name)
             if not (_is_number(v) and math.isfinite(v) and v >= 0):
@@ -197,28 +190,7 @@ class EnvConfig:
 
     def steps_per_cycle(self, flap_freq_hz: float) -> int:
         """Physics steps of one cycle at ``flap_freq_hz``: ``round(1 / (ff dt))``, >= 1."""
-        return max(1, int(round(1.0 / (float(flap_freq_hz) * self.physics_dt_s))))
-
-
-@dataclasses.dataclass(frozen=True)
-class SurgeParameters:
-    """The vehicle's surge dynamics ``m_eff dv/dt = T - c1 v - c2 v |v|`` as simulated."""
-
-    effective_mass_kg: float  # hull + fins + surge added mass, kg
-    drag_linear_n_s_m: float  # c1, N/(m/s)
-    drag_quadratic_n_s2_m2: float  # c2, N/(m/s)^2
-
-    def drag_n(self, velocity_m_s):
-        """Drag force (N, opposing the motion) at ``velocity_m_s``."""
-        v = velocity_m_s
-        return self.drag_linear_n_s_m * v + self.drag_quadratic_n_s2_m2 * v * np.abs(v)
-
-    def terminal_speed_m_s(self, thrust_n: float) -> float:
-        """Speed where ``c1 v + c2 v^2 = T`` for ``T >= 0`` (closed form), m/s."""
-        c1, c2, t = self.drag_linear_n_s_m, self.drag_quadratic_n_s2_m2, float(thrust_n)
-        if c2 == 0:
-            return t / c1 if c1 > 0 else math.inf
-        return (-c1 + math.sqrt(c1 * c1 + 4.0 * c2 * t)) / (2.0 * c2)
+        return steps_per_cycle(flap_freq_hz, self.physics_dt_s)
 
 
 class UUVPhysics(dm_mujoco.Physics):
@@ -294,33 +266,6 @@ class UUVPhysics(dm_mujoco.Physics):
         return int(self.model.ptr.joint(SURGE_JOINT).dofadr[0])
 
 
-@dataclasses.dataclass(frozen=True)
-class CycleObservation:
-    """What the sensors and the plant report after one flapping cycle.
-
-    Field shapes: ``n`` physics steps in the cycle, ``k`` sensor samples.
-    """
-
-    time_s: float  # time at the end of the cycle, s
-    position_m: float  # noisy surge position at the end of the cycle, m
-    velocity_m_s: float  # noisy surge velocity at the end of the cycle, m/s
-    true_position_m: float  # exact surge position at the end, m
-    true_velocity_m_s: float  # exact surge velocity at the end, m/s
-    sample_times_s: np.ndarray  # (k,) times of the position sensor samples, s
-    sample_positions_m: np.ndarray  # (k,) noisy position sensor readings, m
-    thrust_applied_n: float  # mean hull-x thrust applied over the cycle, N
-    thrust_history_n: np.ndarray  # (n,) hull-x thrust applied at each physics step, N
-    fin_angles_rad: np.ndarray  # (4,) stroke_l, pitch_l, stroke_r, pitch_r at the end, rad
-    n_physics_steps: int  # physics steps in the cycle
-    cycle_duration_s: float  # n_physics_steps * physics_dt_s, s
-    fin_history_rad: np.ndarray | None = None  # (n, 4) fin angles after each step, or None
-
-    def as_vector(self) -> np.ndarray:
-        """The fixed-size observation ``(7,)`` in the order of ``OBS_NAMES``."""
-        return np.concatenate([[self.position_m, self.velocity_m_s, self.thrust_applied_n],
-                               self.fin_angles_rad])
-
-
 def _one_gait(gait) -> np.ndarray:
     """One gait inside the gait bounds as ``(1, 4)`` (``ValueError`` naming field and bound)."""
     g = gait_mod.check_gaits(gait, name="gait")
@@ -362,6 +307,8 @@ class UUVEnv:
         self.forward_model = forward_model
         self.motor = motor
         self.rng = rng if rng is not None else np.random.default_rng(config.seed)
+        self.sensor = PositionSensor(config.physics_dt_s, config.steps_per_sample,
+                                     config.position_noise_m)
         self.physics = UUVPhysics.from_xml_path(str(scene_path(config.model)))
         m = self.physics.model.ptr
         m.opt.timestep = config.physics_dt_s
@@ -484,9 +431,7 @@ class UUVEnv:
             h = hist[0]
             if not np.all(np.isfinite(h)):
                 raise ValueError("forward_model.thrust_history_n returned non-finite thrust")
-            m_s = h.size
-            phase = np.arange(n) / n * m_s
-            thrust = np.interp(phase, np.arange(m_s + 1), np.append(h, h[0]))  # (n,) N
+            thrust = thrust_at_steps_n(h, n)  # (n,) N
             if np.max(np.abs(thrust)) / 2 > self._thrust_limit_n:
                 raise ValueError(f"surrogate thrust {np.max(np.abs(thrust)):.3g} N exceeds the "
                                  f"thrust sites' range (2 x {self._thrust_limit_n:g} N)")
@@ -588,11 +533,10 @@ class UUVEnv:
     def _observe(self, n: int, thrust: np.ndarray, fin_hist) -> CycleObservation:
         cfg = self.config
         k0 = self.step_count - n
-        sps = cfg.steps_per_sample
-        idx = np.arange(n)
-        hit = (k0 + idx + 1) % sps == 0
-        times = (k0 + idx[hit] + 1) * cfg.physics_dt_s
+        hit = self.sensor.sample_mask(k0, n)
+        times = self.sensor.sample_times_s(k0, hit)
         true_samples = self._pos_hist[hit]
+        # k sample draws, then one each for the end-of-cycle position and velocity
         noise = self.rng.standard_normal(true_samples.size + 2)
         x, v = self.position_m, self.velocity_m_s
         return CycleObservation(
@@ -601,7 +545,7 @@ class UUVEnv:
             velocity_m_s=v + cfg.velocity_noise_m_s * float(noise[-1]),
             true_position_m=x, true_velocity_m_s=v,
             sample_times_s=times,
-            sample_positions_m=true_samples + cfg.position_noise_m * noise[:-2],
+            sample_positions_m=self.sensor.readings_m(true_samples, noise[:-2]),
             thrust_applied_n=float(np.mean(thrust)),
             thrust_history_n=np.asarray(thrust, dtype=float).copy(),
             fin_angles_rad=self.physics.fin_angles_rad(),

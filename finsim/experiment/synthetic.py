@@ -1,4 +1,4 @@
-"""``finsim synthetic``: the inverse-model benchmark on the paper's synthetic thrust requests.
+"""The inverse-model benchmark on the paper's synthetic thrust requests (``finsim synthetic``).
 
 Step of the data flow: thrust request -> **inverse model** -> next gait (open loop; no
 vehicle). Reproduces the paper's Figure 3 (Inverse Model Performance, synthetic data).
@@ -25,21 +25,20 @@ Outputs in ``--out``: ``synthetic.csv`` (one row per request, appended and flush
 it goes), ``synthetic.png`` (thrust loss and kinematic loss against ``dT_max``, a colour
 per searcher and a line style per weight: dotted 0.9, dashed 0.95, solid 1.0, as in the
 paper), ``summary.csv``; the summary table is printed. ``--config`` takes a TOML file of
-defaults for the flags (:mod:`finsim.cliconfig`), e.g. ``searchers = ["mc", "gps"]``.
+defaults for the flags (:mod:`finsim.cli.config`), e.g. ``searchers = ["mc", "gps"]``.
 """
 
 from __future__ import annotations
 
-import argparse
 import csv
-import inspect
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
-from finsim import cliconfig, cliutil
 from finsim import gait as gait_mod
+from finsim.progress import progress
 
 REQUEST_MIN_N = 0.2  # paper: requests restricted to 0.2 .. 1.2 N
 REQUEST_MAX_N = 1.2
@@ -85,97 +84,6 @@ def datasets(seed: int, n_requests: int = 100) -> list[tuple[float, np.ndarray]]
     """The 10 data sets ``[(dT_max_n, requests (n,)), ...]``, seeded by ``seed``."""
     return [(dt, synthetic_requests(dt, n_requests, np.random.default_rng([seed, k])))
             for k, dt in enumerate(DT_MAX_N)]
-
-
-def load_forward_model(spec: str):
-    """Forward model from ``--model``: ``lstm`` | ``dnn`` | ``analytic`` | a checkpoint PATH.
-
-    Raises:
-      ValueError: the surrogate package or the requested model is not available.
-    """
-    if spec == "analytic":
-        from controllers.inverse.analytic import AnalyticThrustModel
-
-        return AnalyticThrustModel()
-    try:
-        import finsim.surrogate as surrogate
-    except ImportError as exc:
-        raise ValueError(f"--model {spec}: finsim.surrogate is not available ({exc}); "
-                         "use --model analytic") from exc
-    if spec in ("lstm", "dnn"):
-        load_default = getattr(surrogate, "load_default", None)
-        if load_default is None:
-            raise ValueError(f"--model {spec}: finsim.surrogate has no load_default()")
-        if spec == "lstm":
-            return load_default()
-        params = inspect.signature(load_default).parameters
-        for kw in ("kind", "name", "model"):
-            if kw in params:
-                return load_default(**{kw: "dnn"})
-        loader = getattr(surrogate, "load_default_dnn", None)
-        if loader is None:
-            raise ValueError("--model dnn: finsim.surrogate offers no default DNN loader")
-        return loader()
-    path = Path(spec)
-    if not path.is_file():
-        raise ValueError(f"--model {spec!r}: not lstm, dnn, analytic or an existing file")
-    loader = getattr(surrogate, "load", None)
-    if loader is None:
-        raise ValueError(f"--model {spec}: finsim.surrogate has no load(path)")
-    return loader(path)
-
-
-def cli_defaults() -> dict:
-    """Options a ``--config`` TOML may set (keys as the flags, ``_`` for ``-``); the flag wins.
-
-    In the file ``searchers`` and ``weights`` may be TOML lists (``weights = [0.9, 1.0]``)
-    or the comma-separated strings the flags take.
-    """
-    from controllers.inverse import SEARCHERS
-
-    return {"model": "lstm", "searchers": ",".join(SEARCHERS),
-            "weights": ",".join(str(w) for w in THRUST_WEIGHTS), "n_requests": 100,
-            "threads": 1, "seed": 0, "out": Path("results/synthetic")}
-
-
-def _cli_getters():
-    return {"model": cliconfig.string(), "searchers": cliconfig.comma_list(str, "searcher names"),
-            "weights": cliconfig.comma_list(float, "numbers in [0, 1]"),
-            "n_requests": cliconfig.integer(minimum=1), "threads": cliconfig.integer(minimum=1),
-            "seed": cliconfig.integer(minimum=0), "out": cliconfig.path()}
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from controllers.inverse import SEARCHERS
-
-    cliutil.add_config_argument(parser, what="defaults for the flags below (keys as the flags, "
-                                "_ for -; searchers and weights may be lists)")
-    parser.add_argument("--model",
-                        help="forward model: lstm | dnn | analytic (toy surface) | checkpoint PATH")
-    parser.add_argument("--searchers",
-                        help=f"comma-separated searcher names, from {', '.join(SEARCHERS)}")
-    parser.add_argument("--weights",
-                        help="comma-separated thrust weights w_t in [0, 1], dimensionless; w_k = 1 - w_t")
-    parser.add_argument("--n-requests", type=int,
-                        help="requests per data set, count (paper: 100)")
-    parser.add_argument("--threads", type=int,
-                        help="torch CPU threads for the forward model, count (1: one core, as onboard)")
-    cliutil.add_seed_argument(parser, what="the request sequences and the Monte Carlo samples")
-    cliutil.add_out_argument(parser, default="results/synthetic",
-                             what="output folder for synthetic.csv, summary.csv and synthetic.png")
-    cliconfig.add_config_defaults(parser, cli_defaults())
-
-
-def options(args: argparse.Namespace) -> argparse.Namespace:
-    """The run's options: flags, else ``--config`` keys, else :func:`cli_defaults`."""
-    return cliconfig.resolve(args, cli_defaults(), _cli_getters())
-
-
-def _parse_list(text: str, name: str) -> list[str]:
-    items = [t.strip() for t in str(text).split(",") if t.strip()]
-    if not items:
-        raise ValueError(f"{name} = {text!r}: expected a comma-separated list")
-    return items
 
 
 def summarise(rows: list[dict]) -> list[dict]:
@@ -250,43 +158,33 @@ def plot(rows: list[dict], path: Path) -> None:
     plt.close(fig)
 
 
-def run(args: argparse.Namespace) -> int:
-    from controllers.inverse import SEARCHERS, make_searcher
+def run_synthetic(model, names: Sequence[str], weights: Sequence[float], seed: int, n_requests: int,
+                  out: str | Path, show_progress: bool = True) -> tuple[list[dict], list[dict]]:
+    """Every searcher in ``names`` x weight on the 10 data sets; writes ``synthetic.csv``
+    (appended and flushed per data set), ``summary.csv`` and ``synthetic.png`` to ``out``.
 
-    args = options(args)
-    seed = cliutil.check_seed(args.seed)
-    names = _parse_list(args.searchers, "--searchers")
-    for n in names:
-        if n not in SEARCHERS:
-            raise ValueError(f"--searchers: unknown searcher {n!r}; choose from {', '.join(SEARCHERS)}")
-    weights = []
-    for w in _parse_list(args.weights, "--weights"):
-        try:
-            wt = float(w)
-        except ValueError as exc:
-            raise ValueError(f"--weights: {w!r} is not a number") from exc
-        if not 0.0 <= wt <= 1.0:
-            raise ValueError(f"--weights: w_t = {wt:g} is outside [0, 1]")
-        weights.append(wt)
-    if args.n_requests < 1:
-        raise ValueError(f"--n-requests = {args.n_requests}; expected >= 1")
-    if args.threads < 1:
-        raise ValueError(f"--threads = {args.threads}; expected >= 1")
-    if args.model != "analytic":
-        import torch
+    Args:
+      model: the searchers' forward model (``mean_thrust_n(gaits) -> (n,)``).
+      names: searcher names (``controllers.inverse.SEARCHERS``).
+      weights: thrust weights ``w_t`` in [0, 1] (``w_k = 1 - w_t``).
+      seed: seed of the request sequences and the Monte Carlo samples.
+      n_requests: requests per data set.
 
-        torch.set_num_threads(args.threads)
-    model = load_forward_model(args.model)
-    out = Path(args.out)
+    Returns:
+      the rows (one per request) and :func:`summarise` of them.
+    """
+    from controllers.inverse import make_searcher
+
+    out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    sets = datasets(seed, args.n_requests)
-    total = len(names) * len(weights) * len(sets) * args.n_requests
+    sets = datasets(seed, n_requests)
+    total = len(names) * len(weights) * len(sets) * n_requests
     rows: list[dict] = []
     csv_path = out / "synthetic.csv"
     with open(csv_path, "w", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=CSV_COLUMNS)
         writer.writeheader()
-        bar = cliutil.progress(total=total, desc="synthetic", unit="req")
+        bar = progress(total=total, desc="synthetic", unit="req") if show_progress else None
         for name in names:
             searcher = make_searcher(name, model, seed=seed)
             for wt in weights:
@@ -307,15 +205,15 @@ def run(args: argparse.Namespace) -> int:
                                "n_evals": res.n_evals, "n_calls": res.n_calls, "search_ms": ms}
                         writer.writerow(row)
                         rows.append(row)
-                        bar.update(1)
+                        if bar is not None:
+                            bar.update(1)
                     fh.flush()
-        bar.close()
+        if bar is not None:
+            bar.close()
     summary = summarise(rows)
     with open(out / "summary.csv", "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=list(summary[0]))
         w.writeheader()
         w.writerows(summary)
     plot(rows, out / "synthetic.png")
-    print(f"model: {args.model}; {total} requests; CSV {csv_path}; figure {out / 'synthetic.png'}")
-    print(format_summary(summary))
-    return 0
+    return rows, summary

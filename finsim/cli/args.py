@@ -1,0 +1,74 @@
+"""Argument helpers shared by the ``finsim`` subcommands.
+
+Part of the CLI shell, not of the data flow: :func:`add_seed_argument`,
+:func:`add_out_argument`, :func:`add_config_argument` add the common ``--seed``,
+``--out`` and ``--config`` flags with the same names, types and help text in every
+subcommand; :func:`add_searchers_argument`, :func:`add_plant_argument` and
+:func:`parse_names` make ``--searchers`` and ``--plant`` read the same everywhere.
+
+Help text convention: every flag has help; a flag with a physical quantity says its
+unit in the help (``"duration of the clip, s"``) and, where it has one, the unit is
+also in the flag name (``--seconds``, ``--kp-n-per-m``).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+# --------------------------------------------------------------------------- flags
+def add_seed_argument(parser: argparse.ArgumentParser, default: int = 0,
+                      what: str = "the run") -> None:
+    """Add ``--seed INT`` (``args.seed``): seed of every random draw in ``what``."""
+    parser.add_argument("--seed", type=int, default=default,
+                        help=f"seed of every random draw in {what} (integer >= 0); "
+                             "same seed, same output")
+
+
+def add_out_argument(parser: argparse.ArgumentParser, default: str | None,
+                     what: str = "output folder") -> None:
+    """Add ``--out PATH`` (``args.out``, a :class:`pathlib.Path` or None)."""
+    parser.add_argument("--out", type=Path, default=None if default is None else Path(default),
+                        help=f"{what} (created if missing)")
+
+
+def add_config_argument(parser: argparse.ArgumentParser, positional: bool = False,
+                        what: str = "settings") -> None:
+    """Add a TOML config: ``--config PATH`` or a positional ``CONFIG`` (``args.config``)."""
+    help_text = f"TOML file with the {what} (see docs)"
+    if positional:
+        parser.add_argument("config", type=Path, metavar="CONFIG.toml", help=help_text)
+    else:
+        parser.add_argument("--config", type=Path, default=None, metavar="CONFIG.toml",
+                            help=help_text + "; flags given on the command line win")
+
+
+def add_searchers_argument(parser: argparse.ArgumentParser, help_text: str) -> None:
+    """Add ``--searchers NAMES`` (``args.searchers``: the comma-separated text, or None)."""
+    parser.add_argument("--searchers", default=None, help=help_text)
+
+
+def add_plant_argument(parser: argparse.ArgumentParser, default: str | None, help_text: str) -> None:
+    """Add ``--plant NAME`` (``args.plant``), one of :data:`finsim.plant.PLANTS`."""
+    from finsim.plant import PLANTS
+
+    parser.add_argument("--plant", default=default, choices=PLANTS, help=help_text)
+
+
+def add_workers_argument(parser: argparse.ArgumentParser, help_text: str) -> None:
+    """Add ``--workers N`` (``args.workers``; default 2, or 1 on a one-core machine)."""
+    import os
+
+    parser.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1), help=help_text)
+
+
+def parse_names(text: str) -> tuple[str, ...]:
+    """``"mc, gps"`` -> ``("mc", "gps")``: comma-separated names, blanks dropped."""
+    return tuple(t.strip() for t in str(text).split(",") if t.strip())
+
+
+def check_workers(workers: int) -> int:
+    """``workers`` if >= 1, else ``ValueError`` naming ``--workers``."""
+    if workers < 1:
+        raise ValueError(f"--workers = {workers}: must be >= 1")
+    return workers

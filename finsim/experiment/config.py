@@ -1,0 +1,196 @@
+"""Configuration of the closed-loop experiment: :class:`ClosedLoopConfig` and its TOML.
+
+Step of the data flow: none; what the whole loop (:mod:`finsim.experiment.loop`) is
+told to do. Frozen, picklable, validated on construction; TOML tables ``[pid]``,
+``[kalman]``, ``[vehicle]`` (:func:`config_from_dict`, :func:`load_config`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+from typing import Any, Final
+
+import numpy as np
+
+from controllers.estimation import KalmanConfig
+from controllers.inverse import SEARCHERS
+from controllers.pid import PIDConfig
+from finsim import gait as gait_mod
+from finsim.checks import check_int, is_number, load_toml
+from finsim.plant import PLANTS, SurgeParameters, check_whole_steps
+
+DEFAULT_SEARCHERS: Final = ("mc", "hjps", "gps", "map")  # the paper's three and finsim's own
+DEFAULT_WEIGHTS: Final = (0.9, 0.95, 1.0)
+
+
+def known_searchers() -> tuple[str, ...]:
+    """Names ``controllers.inverse.make_searcher`` accepts."""
+    return tuple(SEARCHERS)
+
+
+@dataclasses.dataclass(frozen=True)
+class ClosedLoopConfig:
+    """Everything one closed-loop experiment needs; frozen, picklable, validated.
+
+    Raises:
+      ValueError: naming the field, its value and what is allowed (unknown searcher or
+        plant, bad gains or noise, a sensor period that is not a whole number of
+        physics steps, ...). Validation happens here, before anything runs.
+    """
+
+    seed: int = 0  # seed of the targets, the sensor noise and the searchers' draws
+    n_targets: int = 100  # number of random targets (paper: 100)
+    cycles_per_target: int = 15  # flapping cycles spent on each target (paper: 15)
+    target_min_m: float = 0.0  # lower end of the target range, m (paper: 0)
+    target_max_m: float = 10.0  # upper end of the target range, m (paper: 10)
+    searchers: tuple[str, ...] = DEFAULT_SEARCHERS  # inverse searchers to run
+    weights: tuple[float, ...] = DEFAULT_WEIGHTS  # thrust weights w_t (w_k = 1 - w_t)
+    plant: str = "surrogate"  # surrogate | blade-element | point-mass
+    pid: PIDConfig = PIDConfig()  # position PID gains and limits
+    kalman: KalmanConfig = KalmanConfig()  # estimator noise model
+    position_noise_m: float = 0.02  # std of the plant's position sensor noise, m
+    sensor_period_s: float = 0.02  # position sensor sample period, s (whole physics steps)
+    physics_dt_s: float = 0.002  # physics time step, s
+    kalman_uses_thrust: bool = True  # feed (thrust - drag) / mass to the filter as input
+    initial_gait: tuple[float, float, float, float] = (15.0, 15.0, 1.25, 0.0)  # start gait
+    vehicle: SurgeParameters = SurgeParameters()  # point-mass plant only
+
+    def __post_init__(self):
+        check_int(self.seed, "ClosedLoopConfig.seed", 0)
+        check_int(self.n_targets, "ClosedLoopConfig.n_targets", 1)
+        check_int(self.cycles_per_target, "ClosedLoopConfig.cycles_per_target", 1)
+        for name in ("target_min_m", "target_max_m"):
+            v = getattr(self, name)
+            if not (is_number(v) and math.isfinite(v)):
+                raise ValueError(f"ClosedLoopConfig.{name} = {v!r}: must be a finite number (m)")
+        if not self.target_min_m <= self.target_max_m:
+            raise ValueError(f"ClosedLoopConfig: target_min_m = {self.target_min_m} must be <= "
+                             f"target_max_m = {self.target_max_m}")
+        if isinstance(self.searchers, str) or not self.searchers:
+            raise ValueError(f"ClosedLoopConfig.searchers = {self.searchers!r}: must be a "
+                             "non-empty tuple of searcher names")
+        known = known_searchers()
+        for s in self.searchers:
+            if s not in known:
+                raise ValueError(f"ClosedLoopConfig.searchers: unknown searcher {s!r}; "
+                                 f"choose from {list(known)}")
+        if isinstance(self.weights, (int, float)) or not self.weights:
+            raise ValueError(f"ClosedLoopConfig.weights = {self.weights!r}: must be a non-empty "
+                             "tuple of thrust weights w_t in [0, 1]")
+        for w in self.weights:
+            if not (is_number(w) and 0.0 <= w <= 1.0):
+                raise ValueError(f"ClosedLoopConfig.weights: w_t = {w!r} must be a number in [0, 1]")
+        # Each (searcher, w_t) run writes its own CSV, named with f"{w_t:g}": repeated
+        # names would make two runs write (or overwrite) one file.
+        if len(set(self.searchers)) != len(self.searchers):
+            raise ValueError(f"ClosedLoopConfig.searchers = {self.searchers!r}: a searcher is "
+                             "listed twice; list each once")
+        labels = [f"{w:g}" for w in self.weights]
+        if len(set(labels)) != len(labels):
+            raise ValueError(f"ClosedLoopConfig.weights = {self.weights!r}: two weights are equal "
+                             f"to 6 significant digits ({labels}); list each w_t once")
+        if self.plant not in PLANTS:
+            raise ValueError(f"ClosedLoopConfig.plant = {self.plant!r}: unknown plant; "
+                             f"choose from {list(PLANTS)}")
+        if not isinstance(self.pid, PIDConfig):
+            raise ValueError(f"ClosedLoopConfig.pid must be a PIDConfig, got {type(self.pid).__name__}")
+        if not isinstance(self.kalman, KalmanConfig):
+            raise ValueError(f"ClosedLoopConfig.kalman must be a KalmanConfig, got {type(self.kalman).__name__}")
+        if not isinstance(self.vehicle, SurgeParameters):
+            raise ValueError(f"ClosedLoopConfig.vehicle must be a SurgeParameters, got "
+                             f"{type(self.vehicle).__name__}")
+        if not (is_number(self.position_noise_m) and math.isfinite(self.position_noise_m)
+                and self.position_noise_m >= 0):
+            raise ValueError(f"ClosedLoopConfig.position_noise_m = {self.position_noise_m!r}: "
+                             "must be a finite number >= 0 (m)")
+        for name in ("physics_dt_s", "sensor_period_s"):
+            v = getattr(self, name)
+            if not (is_number(v) and math.isfinite(v) and v > 0):
+                raise ValueError(f"ClosedLoopConfig.{name} = {v!r}: must be a finite number > 0 (s)")
+        if self.plant != "point-mass" and self.physics_dt_s > 0.01:
+            raise ValueError(f"ClosedLoopConfig.physics_dt_s = {self.physics_dt_s!r} s: the MuJoCo "
+                             "plants need <= 0.01 s (the fin servos)")
+        check_whole_steps(self.sensor_period_s, self.physics_dt_s, "ClosedLoopConfig")
+        g = gait_mod.check_gaits(np.asarray(self.initial_gait, dtype=float),
+                                 name="ClosedLoopConfig.initial_gait", attainable=True)
+        # Every cycle (1 / ff, ff in 0.75..2 Hz) must hold at least one sensor sample.
+        if self.sensor_period_s > 1.0 / gait_mod.UPPER[2]:
+            raise ValueError(
+                f"ClosedLoopConfig.sensor_period_s = {self.sensor_period_s!r} s is longer than "
+                f"the shortest flapping cycle ({1.0 / gait_mod.UPPER[2]:g} s at "
+                f"{gait_mod.UPPER[2]:g} Hz); the filter needs a sample every cycle"
+            )
+        object.__setattr__(self, "initial_gait", tuple(float(v) for v in g[0]))
+        object.__setattr__(self, "searchers", tuple(self.searchers))
+        object.__setattr__(self, "weights", tuple(float(w) for w in self.weights))
+
+    @property
+    def steps_per_sample(self) -> int:
+        return int(round(self.sensor_period_s / self.physics_dt_s))
+
+    def targets_m(self) -> np.ndarray:
+        """The target positions, m, shape ``(n_targets,)``: same seed, same targets."""
+        rng = np.random.default_rng(np.random.SeedSequence(self.seed).spawn(1)[0])
+        return rng.uniform(self.target_min_m, self.target_max_m, self.n_targets)
+
+    def replace(self, **changes) -> "ClosedLoopConfig":
+        return dataclasses.replace(self, **changes)
+
+
+# TOML: top-level keys of ClosedLoopConfig, plus tables [pid], [kalman], [vehicle].
+_TABLES: Final = {"pid": PIDConfig, "kalman": KalmanConfig, "vehicle": SurgeParameters}
+
+
+def config_from_dict(data: dict[str, Any], source: str | os.PathLike | None = None,
+                     base: ClosedLoopConfig | None = None) -> ClosedLoopConfig:
+    """Build a config from a dict shaped like the TOML file (unknown keys are errors).
+
+    The TOML layout: the scalar fields of :class:`ClosedLoopConfig` at the top level (or
+    under ``[closed_loop]``), and the tables ``[pid]``, ``[kalman]``, ``[vehicle]`` with
+    the fields of :class:`PIDConfig`, :class:`KalmanConfig`, :class:`SurgeParameters`.
+    Setting ``position_noise_m`` (the plant's sensor) also sets the filter's
+    ``[kalman] position_noise_m`` unless that table gives its own.
+    """
+    where = f"config {str(source)!r}" if source is not None else "config"
+    data = dict(data)
+    if "closed_loop" in data:
+        inner = data.pop("closed_loop")
+        if not isinstance(inner, dict):
+            raise ValueError(f"{where}: [closed_loop] must be a table")
+        data.update(inner)
+    base = ClosedLoopConfig() if base is None else base
+    changes: dict[str, Any] = {}
+    scalar = {f.name for f in dataclasses.fields(ClosedLoopConfig)} - set(_TABLES)
+    for key, value in data.items():
+        if key in _TABLES:
+            cls = _TABLES[key]
+            if not isinstance(value, dict):
+                raise ValueError(f"{where}: {key} must be a table [{key}]")
+            allowed = {f.name for f in dataclasses.fields(cls)}
+            unknown = sorted(set(value) - allowed)
+            if unknown:
+                raise ValueError(f"{where}: [{key}] unknown key(s) {unknown}; allowed: {sorted(allowed)}")
+            changes[key] = dataclasses.replace(getattr(base, key), **value)
+        elif key in scalar:
+            if key in ("searchers", "weights", "initial_gait") and isinstance(value, list):
+                value = tuple(value)
+            changes[key] = value
+        else:
+            raise ValueError(f"{where}: unknown key {key!r}; allowed: "
+                             f"{sorted(scalar | set(_TABLES) | {'closed_loop'})}")
+    noise_table = data.get("kalman") or {}
+    if "position_noise_m" in changes and "position_noise_m" not in noise_table:
+        # The filter's sensor noise follows the plant's unless [kalman] sets its own (a
+        # deliberate mismatch); the filter needs R > 0, so a noise-free sensor gets 1 mm.
+        kalman = changes.get("kalman", base.kalman)
+        noise = changes["position_noise_m"]
+        if is_number(noise) and math.isfinite(noise) and noise >= 0:
+            changes["kalman"] = dataclasses.replace(kalman, position_noise_m=max(float(noise), 1e-3))
+    return dataclasses.replace(base, **changes)
+
+
+def load_config(path: str | os.PathLike, base: ClosedLoopConfig | None = None) -> ClosedLoopConfig:
+    """Read a TOML config file (see :func:`config_from_dict`)."""
+    return config_from_dict(load_toml(path), source=path, base=base)
