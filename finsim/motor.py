@@ -156,6 +156,24 @@ def simulate_servo(commands_deg, flap_freq_hz, limits: ServoLimits, n_cycles: in
     return out_x, out_v
 
 
+@dataclasses.dataclass(frozen=True, eq=False)
+class MotorTable:
+    """The steady-state servo response of one axis, tabulated (read-only arrays).
+
+    ``angle_deg[i, j, k]`` is the angle for amplitude ``amps_deg[i]`` and frequency
+    ``freqs_hz[j]`` at phase ``k / TABLE_PHASES``; ``rate_deg_s`` and ``acc_deg_s2``
+    the rate and acceleration there. :meth:`MotorModel.histories` interpolates it
+    (bilinear in amplitude and frequency, linear periodic in phase); the grid steps
+    are :data:`TABLE_AMP_STEP_DEG` and :data:`TABLE_FREQ_STEP_HZ`.
+    """
+
+    amps_deg: np.ndarray  # (n_amps,) command amplitudes, deg
+    freqs_hz: np.ndarray  # (n_freqs,) flapping frequencies, Hz
+    angle_deg: np.ndarray  # (n_amps, n_freqs, TABLE_PHASES) angle, deg
+    rate_deg_s: np.ndarray  # (n_amps, n_freqs, TABLE_PHASES) rate, deg/s
+    acc_deg_s2: np.ndarray  # (n_amps, n_freqs, TABLE_PHASES) acceleration, deg/s^2
+
+
 @dataclasses.dataclass(frozen=True)
 class MotorModel:
     """The two fin motors of the vehicle; both fins receive the same commands.
@@ -200,6 +218,12 @@ class MotorModel:
             stroke_acc_deg_s2=s_a, pitch_acc_deg_s2=p_a,
         )
 
+    def table(self, axis: str) -> MotorTable:
+        """The lookup table of ``axis`` (``"stroke"`` or ``"pitch"``), built once per limits."""
+        if axis not in ("stroke", "pitch"):
+            raise ValueError(f"axis = {axis!r}: must be 'stroke' or 'pitch'")
+        return MotorTable(*_table(self.stroke if axis == "stroke" else self.pitch, axis))
+
     def achieved_amplitude_deg(self, gaits) -> np.ndarray:
         """Half the peak-to-peak stroke and pitch angle in steady state, ``(n, 2)`` deg."""
         h = self.histories(gaits, samples_per_cycle=TABLE_PHASES)
@@ -224,7 +248,10 @@ def _table(limits: ServoLimits, axis: str):
     dphase = 1.0 / TABLE_PHASES
     acc = (np.roll(v, -1, axis=1) - np.roll(v, 1, axis=1)) / (2 * dphase / f_flat[:, None])
     shape = (len(amps), len(freqs), TABLE_PHASES)
-    return amps, freqs, x.reshape(shape), v.reshape(shape), acc.reshape(shape)
+    out = (amps, freqs, x.reshape(shape), v.reshape(shape), acc.reshape(shape))
+    for arr in out:  # shared through the cache and MotorModel.table: nobody may write
+        arr.flags.writeable = False
+    return out
 
 
 def _interp(table, amp_deg, ff_hz, phase_cycles):

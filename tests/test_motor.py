@@ -106,3 +106,14 @@ def test_negative_amplitude_flips_history_and_bad_input_errors():
         M.histories([[10, 10, 3.0, 0]])
     with pytest.raises(ValueError, match="max_vel_deg_s"):
         motor.ServoLimits(max_vel_deg_s=-1.0, max_acc_deg_s2=1.0)
+
+
+def test_public_table_is_what_histories_interpolate():
+    tab = motor.DEFAULT_MOTOR.table("stroke")
+    i, j = 30, 20  # a grid point: amplitude 30 deg, frequency 0.5 + 20 * 0.025 Hz
+    g = np.array([[tab.amps_deg[i], 10.0, tab.freqs_hz[j], 0.0]])
+    h = motor.DEFAULT_MOTOR.histories(g, samples_per_cycle=motor.TABLE_PHASES)
+    np.testing.assert_allclose(h.stroke_deg[0], tab.angle_deg[i, j], rtol=0, atol=1e-9)
+    assert not tab.angle_deg.flags.writeable
+    with pytest.raises(ValueError, match="'stroke' or 'pitch'"):
+        motor.DEFAULT_MOTOR.table("roll")

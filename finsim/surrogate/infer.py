@@ -64,15 +64,16 @@ def onnxruntime_available() -> bool:
 class MotorAngles50:
     """Stroke and pitch angle histories at the 50 surrogate samples, for positive gaits.
 
-    Built from the motor model's lookup table (``finsim.motor._table``): the stroke
+    Built from the motor model's lookup table (:meth:`finsim.motor.MotorModel.table`): the stroke
     table is resampled once at phases ``j / 50``; the pitch, whose phase is shifted
     by the offset, is interpolated per call exactly as the motor model does
     (bilinear in amplitude and frequency, linear in phase).
     """
 
     def __init__(self, motor: motor_mod.MotorModel = motor_mod.DEFAULT_MOTOR):
-        amps, freqs, sx, _, _ = motor_mod._table(motor.stroke, "stroke")
-        pamps, pfreqs, px, _, _ = motor_mod._table(motor.pitch, "pitch")
+        stroke, pitch = motor.table("stroke"), motor.table("pitch")
+        amps, freqs, sx = stroke.amps_deg, stroke.freqs_hz, stroke.angle_deg
+        px = pitch.angle_deg
         n_ph = motor_mod.TABLE_PHASES
         p = (np.arange(HISTORY_SAMPLES) / HISTORY_SAMPLES % 1.0) * n_ph
         k0 = p.astype(int) % n_ph
