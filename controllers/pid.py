@@ -45,6 +45,8 @@ import dataclasses
 import math
 from typing import Final
 
+from finsim.checks import check_number_fields
+
 
 @dataclasses.dataclass(frozen=True)
 class PIDConfig:
@@ -65,10 +67,7 @@ class PIDConfig:
     integral_zone_m: float = 0.2  # integrate only while |error| <= this, m (inf: always)
 
     def __post_init__(self):
-        for name in ("kp_n_per_m", "ki_n_per_m_s", "kd_n_s_per_m", "derivative_tau_s"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-                raise ValueError(f"PIDConfig.{name} = {v!r}: must be a finite number >= 0")
+        check_number_fields(self, names=("kp_n_per_m", "ki_n_per_m_s", "kd_n_s_per_m", "derivative_tau_s"))
         z = self.integral_zone_m
         if not (isinstance(z, (int, float)) and not math.isnan(z) and z > 0):
             raise ValueError(f"PIDConfig.integral_zone_m = {z!r}: must be a number > 0 (m) or inf")

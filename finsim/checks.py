@@ -33,9 +33,13 @@ def is_number(v) -> bool:
     return isinstance(v, (int, float, np.floating, np.integer)) and not isinstance(v, bool)
 
 
-def check_int(v, name: str, minimum: int) -> None:
-    """``v`` is an ``int`` (not a bool) ``>= minimum``, else ``ValueError`` naming ``name``."""
-    if isinstance(v, bool) or not isinstance(v, int) or v < minimum:
+def check_int(v, name: str, minimum: int, allow_numpy: bool = False) -> None:
+    """``v`` is an ``int`` (not a bool; a numpy integer too with ``allow_numpy``)
+    ``>= minimum``, else ``ValueError`` naming ``name``."""
+    import numpy as np
+
+    kinds = (int, np.integer) if allow_numpy else int
+    if isinstance(v, bool) or not isinstance(v, kinds) or v < minimum:
         raise ValueError(f"{name} = {v!r}: must be an integer >= {minimum}")
 
 
@@ -51,8 +55,7 @@ def check_number_fields(obj, positive: bool = False, names=None) -> None:
     bound = "> 0" if positive else ">= 0"
     for name in names or [f.name for f in dataclasses.fields(obj)]:
         v = getattr(obj, name)
-        ok = (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-              and (v > 0 if positive else v >= 0))
+        ok = is_number(v) and math.isfinite(v) and (v > 0 if positive else v >= 0)
         if not ok:
             raise ValueError(f"{type(obj).__name__}.{name} = {v!r}: must be a finite number {bound}")
 

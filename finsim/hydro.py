@@ -97,6 +97,8 @@ from typing import Final, NamedTuple
 
 import numpy as np
 
+from finsim.checks import check_number_fields
+
 # Dickinson, Lehmann & Sane (1999) translational coefficient fits (alpha in deg).
 _CL_FIT: Final = (0.225, 1.58, 2.13, -7.20)  # C_L = a + b sin(k alpha + d)
 _CD_FIT: Final = (1.92, 1.55, 2.04, -9.82)  # C_D = a - b cos(k alpha + d)
@@ -119,14 +121,8 @@ class FinGeometry:
     water_density_kg_m3: float = 1000.0  # fresh water, kg/m^3
 
     def __post_init__(self):
-        positive = ("span_m", "chord_m", "water_density_kg_m3")
-        for name in positive:
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and np.isfinite(v) and v > 0):
-                raise ValueError(f"FinGeometry.{name} = {v!r}: must be a finite number > 0")
-        v = self.root_offset_m
-        if not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):
-            raise ValueError(f"FinGeometry.root_offset_m = {v!r}: must be a finite number >= 0")
+        check_number_fields(self, positive=True, names=("span_m", "chord_m", "water_density_kg_m3"))
+        check_number_fields(self, names=("root_offset_m",))
         v = self.pitch_axis_chord_frac
         if not (isinstance(v, (int, float)) and 0.0 <= v <= 1.0):
             raise ValueError(f"FinGeometry.pitch_axis_chord_frac = {v!r}: must be in [0, 1]")

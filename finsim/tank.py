@@ -38,7 +38,6 @@ The data and its files (``.npz`` schema 1, user CSV) are :mod:`finsim.tank_data`
 from __future__ import annotations
 
 import dataclasses
-import math
 from pathlib import Path
 from typing import Final
 
@@ -48,6 +47,7 @@ from finsim import gait as gait_mod
 from finsim import hydro
 from finsim import motor as motor_mod
 from finsim import paths
+from finsim.checks import check_int, check_number_fields
 # The data and its files, re-exported: finsim.tank is where callers get tank data.
 from finsim.tank_data import (HISTORY_FIELDS, SAMPLES_PER_CYCLE, SCHEMA_VERSION, TankData,  # noqa: F401
                                TankDataError, load, save, write_csv)
@@ -69,19 +69,12 @@ class TankConfig:
 
     def __post_init__(self):
         for name in ("n_cycles", "fine_samples_per_cycle"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-                raise ValueError(f"TankConfig.{name} = {v!r}: must be an integer >= 1")
+            check_int(getattr(self, name), f"TankConfig.{name}", 1, allow_numpy=True)
         if self.fine_samples_per_cycle % SAMPLES_PER_CYCLE:
             raise ValueError(f"TankConfig.fine_samples_per_cycle = {self.fine_samples_per_cycle}: "
                              f"must be a multiple of {SAMPLES_PER_CYCLE}")
-        for name in ("angle_noise_deg", "load_cell_noise_n", "cycle_gain_std"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-                raise ValueError(f"TankConfig.{name} = {v!r}: must be a finite number >= 0")
-        v = self.load_cell_cutoff_hz
-        if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-            raise ValueError(f"TankConfig.load_cell_cutoff_hz = {v!r}: must be a finite number > 0")
+        check_number_fields(self, names=("angle_noise_deg", "load_cell_noise_n", "cycle_gain_std"))
+        check_number_fields(self, positive=True, names=("load_cell_cutoff_hz",))
 
     def metadata(self) -> dict:
         return {

@@ -112,6 +112,7 @@ from dm_control import mujoco as dm_mujoco  # noqa: E402
 
 from finsim import gait as gait_mod
 from finsim import motor as motor_mod
+from finsim.checks import check_int, check_number_fields
 from finsim.checks import is_number as _is_number
 from finsim.paths import MJCF_DIR
 from finsim.plant.base import (CycleObservation, PositionSensor, SurgeParameters, check_whole_steps,
@@ -171,15 +172,11 @@ class EnvConfig:
             if not (_is_number(v) and math.isfinite(v) and 0 < v <= hi):
                 raise ValueError(f"EnvConfig.{name} = {v!r}: must be a finite number in (0, {hi:g}] s")
         check_whole_steps(self.sensor_period_s, self.physics_dt_s, "EnvConfig")
-        for name in ("position_noise_m", "velocity_noise_m_s", "drag_scale"):
-            v = getattr(self, name)
-            if not (_is_number(v) and math.isfinite(v) and v >= 0):
-                raise ValueError(f"EnvConfig.{name} = {v!r}: must be a finite number >= 0")
+        check_number_fields(self, names=("position_noise_m", "velocity_noise_m_s", "drag_scale"))
         if not (_is_number(self.initial_position_m) and math.isfinite(self.initial_position_m)):
             raise ValueError(f"EnvConfig.initial_position_m = {self.initial_position_m!r}: "
                              "must be a finite number (m)")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
-            raise ValueError(f"EnvConfig.seed = {self.seed!r}: must be an integer >= 0")
+        check_int(self.seed, "EnvConfig.seed", 0, allow_numpy=True)
         if not isinstance(self.record_fin_history, bool):
             raise ValueError(f"EnvConfig.record_fin_history = {self.record_fin_history!r}: must be a bool")
 

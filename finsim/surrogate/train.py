@@ -21,13 +21,13 @@ epochs, z-scored inputs. Where the paper is silent (see ``docs/surrogate.md``):
 from __future__ import annotations
 
 import dataclasses
-import math
 from pathlib import Path
 
 import numpy as np
 import torch
 from tqdm import tqdm
 
+from finsim.checks import check_int, check_number_fields, is_number
 from finsim.surrogate import checkpoint as ckpt_mod
 from finsim.surrogate import data as data_mod
 from finsim.surrogate.models import DNNThrust, LSTMThrust
@@ -53,18 +53,15 @@ class TrainConfig:
 
     def __post_init__(self):
         if self.kind not in DEFAULT_EPOCHS:
-            raise ValueError(f"kind = {self.kind!r}: must be one of {tuple(DEFAULT_EPOCHS)}")
+            raise ValueError(f"TrainConfig.kind = {self.kind!r}: must be one of {tuple(DEFAULT_EPOCHS)}")
         for name in ("epochs", "batch_size", "threads"):
-            if int(getattr(self, name)) < 1:
-                raise ValueError(f"{name} = {getattr(self, name)!r}: must be an integer >= 1")
-        if not (math.isfinite(self.lr) and self.lr > 0):
-            raise ValueError(f"lr = {self.lr!r}: must be a finite number > 0")
-        if not (0 < self.lr_final_fraction <= 1):
-            raise ValueError(f"lr_final_fraction = {self.lr_final_fraction!r}: must be in (0, 1]")
-        if not (math.isfinite(self.mean_weight) and self.mean_weight >= 0):
-            raise ValueError(f"mean_weight = {self.mean_weight!r}: must be a finite number >= 0")
+            check_int(getattr(self, name), f"TrainConfig.{name}", 1, allow_numpy=True)
+        check_number_fields(self, positive=True, names=("lr",))
+        if not (is_number(self.lr_final_fraction) and 0 < self.lr_final_fraction <= 1):
+            raise ValueError(f"TrainConfig.lr_final_fraction = {self.lr_final_fraction!r}: must be in (0, 1]")
+        check_number_fields(self, names=("mean_weight",))
         if self.inputs not in data_mod.INPUT_SOURCES:
-            raise ValueError(f"inputs = {self.inputs!r}: must be one of {data_mod.INPUT_SOURCES}")
+            raise ValueError(f"TrainConfig.inputs = {self.inputs!r}: must be one of {data_mod.INPUT_SOURCES}")
 
 
 def train(tank, config: TrainConfig, description: str = "", progress: bool = True):
