@@ -72,3 +72,11 @@ def check_workers(workers: int) -> int:
     if workers < 1:
         raise ValueError(f"--workers = {workers}: must be >= 1")
     return workers
+
+
+def add_tank_data_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add ``--data PATH`` and ``--data-seed INT``: the tank data to train or evaluate on."""
+    parser.add_argument("--data", type=Path, metavar="PATH",
+                        help="tank data file, .npz or .csv (default: the virtual tank of --data-seed)")
+    parser.add_argument("--data-seed", type=int,
+                        help="seed of the default virtual tank data (integer >= 0, dimensionless)")

@@ -29,10 +29,7 @@ def _cli_getters():
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     args_mod.add_config_argument(parser, what="defaults for the flags below (keys as the flags, "
                                 "_ for -, e.g. holdout_lstm = \"my.pt\")")
-    parser.add_argument("--data", type=Path, metavar="PATH",
-                        help="tank data file, .npz or .csv (default: the virtual tank of --data-seed)")
-    parser.add_argument("--data-seed", type=int,
-                        help="seed of the default virtual tank data (integer >= 0, dimensionless)")
+    args_mod.add_tank_data_arguments(parser)
     args_mod.add_seed_argument(parser, what="the holdout models trained on the spot (weights and "
                               "shuffling; used only when a holdout checkpoint is missing or of other data)")
     parser.add_argument("--lstm", type=Path, metavar="PATH", help="all-gaits LSTM checkpoint file")

@@ -36,10 +36,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("kind", choices=tuple(DEFAULT_EPOCHS), help="which model to train")
     args_mod.add_config_argument(parser, what="defaults for the flags below (keys as the flags, "
                                 "_ for -, e.g. mean_weight = 5.0)")
-    parser.add_argument("--data", type=Path, metavar="PATH",
-                        help="tank data file, .npz or .csv (default: the virtual tank of --data-seed)")
-    parser.add_argument("--data-seed", type=int,
-                        help="seed of the default virtual tank data (integer >= 0, dimensionless)")
+    args_mod.add_tank_data_arguments(parser)
     parser.add_argument("--epochs", type=int,
                         help="passes over the training set, epochs (default: lstm 150, dnn 500, as the paper)")
     args_mod.add_seed_argument(parser, what="the initial weights and the shuffling")
