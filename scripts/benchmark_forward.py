@@ -47,7 +47,7 @@ options made no difference: onnxruntime already defaults to ORT_ENABLE_ALL and
 sequential execution, and one intra-op thread is set.
 
 With the folded graph onnxruntime is also the faster path up to batch ~100 (equal to
-lean there; lean wins at 200 and 500), so `auto` now uses it below batch 100 (was 16).
+lean there; lean wins at 200 and 500), so `auto` uses it below batch 100.
 
 **Batch 50: not met** (~54-58 us minimum against 40, `onnx` a few us under `lean`). Per gait
 and step the recurrence is one (batch x 107) @ (107 x 400) float32 product plus the
