@@ -11,7 +11,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from finsim.experiment.config import ClosedLoopConfig
-from finsim.experiment.loop import RunSummary, _default_forward_model, run_closed_loop
+from finsim.experiment.loop import RunSummary, default_forward_model, run_closed_loop
 from finsim.progress import progress as progress_bar
 from finsim.threads import one_torch_thread
 
@@ -59,7 +59,7 @@ def run_grid(config: ClosedLoopConfig, out_dir: str | os.PathLike, workers: int 
     try:
         if workers <= 1:
             if forward_model is None:
-                forward_model = _default_forward_model()
+                forward_model = default_forward_model()
             for s, w in jobs:
                 summaries[(s, w)] = run_closed_loop(
                     config, s, w, csv_path=out / run_file_name(s, w), forward_model=forward_model,

@@ -119,16 +119,11 @@ class RunSummary:
         return self.sim_time_s / self.wall_time_s if self.wall_time_s > 0 else math.nan
 
 
-def _default_forward_model():
+def default_forward_model():
+    """The searchers' forward model when none is given: the shipped LSTM."""
     from finsim.surrogate import resolve_forward_model
 
     return resolve_forward_model("default")
-
-
-def _make_searcher(name: str, forward_model):
-    from controllers.inverse import make_searcher
-
-    return make_searcher(name, forward_model)
 
 
 def iter_closed_loop(config: ClosedLoopConfig, searcher: str, w_t: float, forward_model=None,
@@ -156,11 +151,13 @@ def iter_closed_loop(config: ClosedLoopConfig, searcher: str, w_t: float, forwar
     sensor_rng = np.random.default_rng(seeds[1])
     search_rng = np.random.default_rng(seeds[2])
     if forward_model is None:
-        forward_model = _default_forward_model()
+        forward_model = default_forward_model()
     if plant is None:
         plant = make_plant(config, forward_model, sensor_rng)
     if searcher_obj is None:
-        searcher_obj = _make_searcher(searcher, forward_model)
+        from controllers.inverse import make_searcher
+
+        searcher_obj = make_searcher(searcher, forward_model)
     # One untimed warm-up call (its own rng): lazy set-up of a searcher (a thrust map,
     # torch's first call) is not a per-cycle cost and must not count as a search time.
     searcher_obj.search(0.5, np.asarray(config.initial_gait, dtype=float), w_t, w_k,
