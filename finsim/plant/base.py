@@ -138,6 +138,10 @@ class PositionSensor:
         """``(k,)`` times of the samples of :meth:`sample_mask`, s."""
         return (first_step + np.flatnonzero(mask) + 1) * self.physics_dt_s
 
+    def reading_m(self, true_m: float, rng: np.random.Generator) -> float:
+        """One noisy reading of ``true_m`` now (one draw from ``rng``), m."""
+        return true_m + self.position_noise_m * float(rng.standard_normal())
+
     def readings_m(self, true_m: np.ndarray, standard_normal: np.ndarray) -> np.ndarray:
         """Noisy readings of ``true_m`` with the draws ``standard_normal`` (same shape), m."""
         return true_m + self.position_noise_m * standard_normal

@@ -368,7 +368,7 @@ class UUVEnv:
 
     def read_position_m(self) -> float:
         """One noisy position-sensor reading now, m (draws from ``rng``)."""
-        return self.position_m + self.config.position_noise_m * float(self.rng.standard_normal())
+        return self.sensor.reading_m(self.position_m, self.rng)
 
     def surge_parameters(self) -> SurgeParameters:
         """Effective mass and drag coefficients as simulated (for estimators and checks)."""

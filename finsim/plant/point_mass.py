@@ -56,7 +56,7 @@ class PointMassPlant:
         return self.step_count * self.dt
 
     def read_position_m(self) -> float:
-        return self.position_m + self.sensor.position_noise_m * float(self.rng.standard_normal())
+        return self.sensor.reading_m(self.position_m, self.rng)
 
     def step(self, gait) -> CycleObservation:
         g = np.asarray(gait, dtype=float).reshape(1, 4)
