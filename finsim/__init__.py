@@ -3,9 +3,12 @@
 Data flows one way, one module per step:
 gait (:mod:`finsim.gait`) -> motor histories (:mod:`finsim.motor`) -> hydrodynamics
 (:mod:`finsim.hydro`, :mod:`finsim.tank`) or surrogate (:mod:`finsim.surrogate`) ->
-thrust -> vehicle (:mod:`finsim.plant.mujoco_vehicle`) -> sensors -> estimator and PID
-(:mod:`controllers`) -> thrust request -> inverse model (:mod:`controllers.inverse`)
--> next gait.
+thrust -> plant (:mod:`finsim.plant`: the MuJoCo vehicle or a point mass) -> sensors ->
+estimator and PID (:mod:`controllers`) -> thrust request -> inverse model
+(:mod:`controllers.inverse`) -> next gait.
+
+The experiments that run the loop are :mod:`finsim.experiment`; the ``finsim`` command is
+:mod:`finsim.cli`. ``docs/architecture.md`` lists every module and what it may import.
 """
 
 __version__ = "0.1.0"
