@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from finsim import render
+from finsim import glbackend, render
 
 
 def states(n: int) -> list[render.FrameState]:
@@ -57,7 +57,7 @@ def rate(fn, n: int, repeats: int, desc: str) -> float:
 
 
 def bench(gl: str, width: int, height: int, n: int, repeats: int, shadow_sizes) -> None:
-    render.select_backend(gl)
+    glbackend.select_backend(gl)
     sts = states(n)
     results = []
     for shadow in shadow_sizes:
@@ -84,7 +84,7 @@ def bench(gl: str, width: int, height: int, n: int, repeats: int, shadow_sizes) 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--gl", default="all", choices=("all",) + render.GL_BACKENDS,
+    p.add_argument("--gl", default="all", choices=("all",) + glbackend.GL_BACKENDS,
                    help="GL backend, or all available headless ones")
     p.add_argument("--width", type=int, default=640, help="frame width, px")
     p.add_argument("--height", type=int, default=360, help="frame height, px")
