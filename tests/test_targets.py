@@ -1,12 +1,12 @@
-"""The closed loop's target generator (finsim.targets) and its config fields."""
+"""The closed loop's target generator (finsim.experiment.targets) and its config fields."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from finsim import closed_loop as cl
-from finsim.targets import random_targets_m
+from finsim import experiment as cl
+from finsim.experiment.targets import random_targets_m
 
 
 @pytest.mark.parametrize("seed", [0, 1, 7])

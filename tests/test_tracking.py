@@ -1,11 +1,11 @@
-"""Tracking metrics (finsim.tracking) against hand-computed values."""
+"""Tracking metrics (finsim.experiment.tracking) against hand-computed values."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from finsim.tracking import tracking
+from finsim.experiment.tracking import tracking
 
 
 def test_known_errors_give_the_known_medians_and_stalls():
@@ -36,7 +36,7 @@ def test_bad_shapes_are_named():
 def test_latency_replay_reads_the_gait_held_at_each_cycle(tmp_path):
     import csv
 
-    from finsim import latency
+    from finsim.experiment import latency
 
     cols = ["thrust_request_n", "stroke_amp_deg", "pitch_amp_deg", "flap_freq_hz", "offset_cycles", "w_t"]
     path = tmp_path / "run.csv"
