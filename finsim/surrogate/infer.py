@@ -23,9 +23,13 @@ LSTM backends (``backend=``):
   (:class:`FoldedMeanLSTM`: z-scores in the weights, time-major input, cycle mean
   before the head) through IOBinding on per-batch-size numpy buffers; histories run
   the exported :class:`RawLSTM` graph.
-* ``"auto"`` (default): ``"onnx"`` for batches below ``ONNX_BELOW`` when
-  onnxruntime is installed, else ``"lean"``. The crossover comes from
-  ``scripts/benchmark_forward.py`` (``docs/benchmarks.md``).
+* ``"fused"``: mean thrust through the fused C kernel of :mod:`finsim.surrogate.fused`
+  (optional: built at install when a C compiler is there); thrust histories go to
+  ``"lean"``.
+* ``"auto"`` (default): ``"fused"`` for mean thrust when the kernel is built; otherwise
+  (and for histories) ``"onnx"`` for batches below ``ONNX_BELOW`` when onnxruntime is
+  installed, else ``"lean"``. The choices come from ``scripts/benchmark_forward.py``
+  (``docs/benchmarks.md``).
 
 The motor histories come from :data:`finsim.motor.DEFAULT_MOTOR` through
 :class:`MotorAngles50`, a 50-sample resampling of the motor model's own lookup table
@@ -46,10 +50,11 @@ from finsim import gait as gait_mod
 from finsim import motor as motor_mod
 from finsim.forward import HISTORY_SAMPLES, SymmetricForwardModel
 from finsim.surrogate import checkpoint as ckpt_mod
+from finsim.surrogate import fused as fused_mod
 from finsim.surrogate.data import ZScore
 from finsim.surrogate.models import DNNThrust, LSTMThrust
 
-BACKENDS: Final = ("auto", "lean", "torch", "onnx")
+BACKENDS: Final = ("auto", "lean", "torch", "onnx", "fused")
 ONNX_BELOW: Final = 100  # "auto" uses onnxruntime for batches smaller than this (folded graph: equal to lean near 100)
 
 
@@ -321,6 +326,7 @@ class LSTMForwardModel(_FastFold, SymmetricForwardModel):
         torch's setting alone. Default 1: the batches are small, and on the 2 shared
         cores of the development machine torch's default of 2 threads made a batch-50
         call 6x slower (453 against 78 us per gait, load average ~4).
+        onnxruntime sessions get this many intra-op threads (1 when None), spinning off.
 
     ``mean_thrust_n(gaits) -> (n,)`` N is the mean of the 50-sample history;
     ``thrust_history_n(gaits) -> (n, 50)`` N at phases ``j / 50``.
@@ -333,6 +339,9 @@ class LSTMForwardModel(_FastFold, SymmetricForwardModel):
             raise ValueError(f"backend = {backend!r}: must be one of {BACKENDS}")
         if backend == "onnx" and not onnxruntime_available():
             raise ValueError("backend = 'onnx' needs onnxruntime (pip install 'finsim[onnx]')")
+        if backend == "fused" and not fused_mod.available():
+            raise ValueError("backend = 'fused' needs the compiled kernel finsim.surrogate._fused_lstm "
+                             "(reinstall finsim where a C compiler is available)")
         self.module = module.eval()
         self.zscore = zscore
         self.backend = backend
@@ -346,14 +355,20 @@ class LSTMForwardModel(_FastFold, SymmetricForwardModel):
         self._ort = None
         self._ort_mean = None  # (session, {batch: (x, out, io_binding)}) of FoldedMeanLSTM
         self._use_onnx_below = ONNX_BELOW if (backend == "auto" and onnxruntime_available()) else 0
+        use_fused = backend == "fused" or (backend == "auto" and fused_mod.available())
+        self._fused = fused_mod.FusedMeanLSTM(self.module, zscore) if use_fused else None
 
     # -- backends ---------------------------------------------------------------
     def _new_session(self, model_bytes: bytes):
         import onnxruntime as ort
 
         so = ort.SessionOptions()
-        so.intra_op_num_threads = self.threads or 0
+        so.intra_op_num_threads = self.threads or 1
         so.inter_op_num_threads = 1
+        # no busy-waiting between and after runs: spinning threads take cores that other jobs on
+        # the same 2 cores (or a searcher's own workers) need, and the loop slows under contention
+        so.add_session_config_entry("session.intra_op.allow_spinning", "0")
+        so.add_session_config_entry("session.inter_op.allow_spinning", "0")
         return ort.InferenceSession(model_bytes, so, providers=["CPUExecutionProvider"])
 
     def _session(self):
@@ -398,6 +413,10 @@ class LSTMForwardModel(_FastFold, SymmetricForwardModel):
         if len(gaits) == 0:
             return np.zeros(0) if mean_only else np.zeros((0, HISTORY_SAMPLES))
         stroke, pitch = self.angles(gaits)
+        if mean_only and self._fused is not None and backend in ("auto", "fused"):
+            return self._fused(gaits, stroke, pitch)
+        if backend == "fused":
+            backend = "lean"  # histories: the kernel computes cycle means only
         if backend == "auto":
             backend = "onnx" if len(gaits) < self._use_onnx_below else "lean"
         if backend == "lean":
