@@ -113,3 +113,21 @@ def test_without_the_kernel_auto_falls_back_to_the_current_paths(untrained, monk
         untrained.with_backend("fused")
     with pytest.raises(RuntimeError, match="not built"):
         fused.FusedMeanLSTM(untrained.module, untrained.zscore)
+
+
+@needs_kernel
+def test_kernel_motor_angles_are_motor_angles50_bit_for_bit(shipped):
+    rng = np.random.default_rng(7)
+    g = np.concatenate([_in_domain(60, rng), gait_mod.experimental_grid()[::5], [gait_mod.UPPER, gait_mod.LOWER],
+                        [[0.0, 0.0, 0.75, -0.0625], [55.0, 55.0, 2.0, 0.125]]])
+    g = g[g[:, 0] >= 0]  # positive half, as the kernel receives them
+    kernel = fused.FusedMeanLSTM(shipped.module, shipped.zscore, shipped.angles)
+    s, p = kernel.motor_angles(g)
+    s_ref, p_ref = shipped.angles(g)
+    np.testing.assert_array_equal(s, s_ref)
+    np.testing.assert_array_equal(p, p_ref)
+    for i in range(0, len(g), 9):  # MotorAngles50's single-gait path too
+        s1, p1 = shipped.angles(g[i:i + 1])
+        np.testing.assert_array_equal(kernel.motor_angles(g[i:i + 1])[0], s1)
+        np.testing.assert_array_equal(kernel.motor_angles(g[i:i + 1])[1], p1)
+    np.testing.assert_array_equal(kernel.mean_thrust_n(g), kernel(g, s_ref, p_ref))

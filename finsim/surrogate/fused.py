@@ -15,9 +15,10 @@ inside; the work buffer is kept per batch size here):
   kinematics are constant over the cycle, z-scores folded into the weights), and per
   step ``stroke_t W_stroke + pitch_t W_pitch`` as the start value of the gate
   accumulators;
-* per step and per block of 4 gaits x 16 hidden units, the 64 gate pre-activations
-  (i, f, o, g) stay in registers through the K = 100 recurrent product ``h @ W_hh^T``,
-  then the gates, the cell update, ``h_t`` and its running sum are computed on them;
+* per step and per block of 4 gaits x 80 gate columns, the 20 vectors of gate
+  pre-activations stay in registers through the K = 100 recurrent product
+  ``h @ W_hh^T`` (the block's weights stay in L1 while all gaits use them); then per
+  gait one pass computes the gates, the cell update, ``h_t`` and its running sum;
 * after 50 steps the head is applied to the mean hidden state (the head is linear, so
   mean-then-head equals head-then-mean).
 
@@ -32,6 +33,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from finsim import motor as motor_mod
 from finsim.forward import HISTORY_SAMPLES
 from finsim.surrogate.data import ZScore
 from finsim.surrogate.models import LSTMThrust
@@ -41,7 +43,8 @@ try:
 except ImportError:  # not built (no C compiler at install): the callers fall back
     _fused_lstm = None
 
-LANES = 16  # hidden units per column block (one 512-bit vector of float32)
+LANES = 16  # float32 lanes of one 512-bit vector
+BLOCK_COLUMNS = 5 * LANES  # gate columns the kernel keeps in registers per gait (must match _fused_lstm.c)
 
 
 def available() -> bool:
@@ -56,21 +59,25 @@ class FusedMeanLSTM:
       module: a trained :class:`LSTMThrust`.
       zscore: its input (6 features) and target statistics.
 
+      angles: the :class:`finsim.surrogate.infer.MotorAngles50` whose tables
+        :meth:`mean_thrust_n` and :meth:`motor_angles` read (its arithmetic, in C), or
+        None to use ``__call__`` only.
+
     ``__call__(gaits, stroke, pitch) -> (n,)`` N takes positive-half gaits ``(n, 4)``
-    and their motor angle histories ``(n, 50)`` deg (float64, as
-    :class:`finsim.surrogate.infer.MotorAngles50` returns them).
+    and their motor angle histories ``(n, 50)`` deg (float64, as ``MotorAngles50``
+    returns them); ``mean_thrust_n(gaits)`` makes the histories itself.
 
     Raises:
       RuntimeError: the extension is not built (check :func:`available` first).
     """
 
-    def __init__(self, module: LSTMThrust, zscore: ZScore):
+    def __init__(self, module: LSTMThrust, zscore: ZScore, angles=None):
         if _fused_lstm is None:
             raise RuntimeError("the fused LSTM kernel is not built (finsim/surrogate/_fused_lstm.c); "
                                "reinstall finsim with a C compiler, or use backend 'lean' or 'onnx'")
         lstm = module.lstm
         hs = lstm.hidden_size
-        hp = -(-hs // LANES) * LANES  # hidden padded to whole vectors; padded units stay 0
+        gp = -(-4 * hs // BLOCK_COLUMNS) * BLOCK_COLUMNS  # columns, whole blocks (zero beyond 4 H)
         w_ih = lstm.weight_ih_l0.detach().double()  # (4H, 6), gate rows i, f, g, o
         w_hh = lstm.weight_hh_l0.detach().double()  # (4H, H)
         b = (lstm.bias_ih_l0 + lstm.bias_hh_l0).detach().double()
@@ -78,34 +85,40 @@ class FusedMeanLSTM:
         mu = torch.tensor(zscore.input_mean)
         w_in = w_ih / sd  # z-score folded in: W z(x) = (W / sd) x - (W / sd) mu
         bias = b - w_in @ mu  # (4H,)
-        # column index of gate row r (gate k = r // H in torch order i, f, g, o; unit u = r % H)
-        # in the kernel's layout: block u // 16 of 64 columns [i | f | o | g], lane u % 16
-        slot = {0: 0, 1: 1, 2: 3, 3: 2}  # torch gate -> position in the block
-        rows = torch.arange(4 * hs)
-        gate, unit = rows // hs, rows % hs
-        col = (unit // LANES) * 4 * LANES + torch.tensor([slot[int(k)] for k in gate]) * LANES + unit % LANES
+        # the kernel's gate order is i, f, o, g (torch's: i, f, g, o); i, f and o are scaled by
+        # 1/2 (exact) because the kernel takes sigmoid(x) as 0.5 tanh(x / 2) + 0.5
+        order = torch.cat([torch.arange(0, 2 * hs), torch.arange(3 * hs, 4 * hs), torch.arange(2 * hs, 3 * hs)])
+        scale = torch.cat([torch.full((3 * hs,), 0.5, dtype=torch.float64), torch.ones(hs, dtype=torch.float64)])
 
-        def packed(w):  # (4H, m) torch rows -> (m, 4 HP) float32, zero in the padded columns
-            out = torch.zeros(w.shape[1], 4 * hp, dtype=torch.float64)
-            out[:, col] = w.T
+        def packed(w):  # (4H, m) torch rows -> (m, GP) float32 columns
+            out = torch.zeros(w.shape[1], gp, dtype=torch.float64)
+            out[:, :4 * hs] = (w[order] * scale[:, None]).T
             return np.ascontiguousarray(out.float().numpy())
 
-        self.w_hh = packed(w_hh)  # (H, 4 HP): row k multiplies h[k]
-        self.w_static = packed(w_in[:, :4])  # (4, 4 HP)
-        self.w_angles = packed(w_in[:, 4:6])  # (2, 4 HP): stroke, pitch
-        self.bias = packed(bias[:, None])[0]  # (4 HP,)
-        w_head = torch.zeros(hp, dtype=torch.float64)
-        w_head[:hs] = module.head.weight.detach().double().reshape(-1) * zscore.target_std
-        self.w_head = w_head.float().numpy()  # (HP,)
+        self.w_hh = packed(w_hh)  # (H, GP): row k multiplies h[k]
+        self.w_static = packed(w_in[:, :4])  # (4, GP)
+        self.w_angles = packed(w_in[:, 4:6])  # (2, GP): stroke, pitch
+        self.bias = packed(bias[:, None])[0]  # (GP,)
+        w_head = module.head.weight.detach().double().reshape(-1) * zscore.target_std
+        self.w_head = np.ascontiguousarray(w_head.float().numpy())  # (H,)
         self.b_head = float(module.head.bias.detach().double() * zscore.target_std + zscore.target_mean)
-        self.hidden, self.hidden_padded = hs, hp
+        self.hidden, self.columns = hs, gp
+        self._work_per_gait = 2 * gp + 4 * (-(-hs // LANES) * LANES)  # floats: base, gates, h x 2, c, sum h
         self._work: dict[int, np.ndarray] = {}
+        self._angles = None
+        if angles is not None:
+            # MotorAngles50's tables and grid; motor_angles() repeats its arithmetic term for term
+            self._angles = (np.ascontiguousarray(angles._s50_rows, dtype=np.float64),
+                            np.ascontiguousarray(angles._p_rows, dtype=np.float64),
+                            int(angles._na), int(angles._nf), int(angles._p_rows.shape[1]),
+                            float(angles._amp0), float(angles._f0),
+                            float(motor_mod.TABLE_AMP_STEP_DEG), float(motor_mod.TABLE_FREQ_STEP_HZ))
 
     def _work_for(self, n: int) -> np.ndarray:
-        """The kernel's scratch (base, two h buffers, c, sum of h) for batch size ``n``."""
+        """The kernel's scratch (base, gate pre-activations, two h buffers, c, sum of h) for batch size ``n``."""
         w = self._work.get(n)
         if w is None:
-            w = np.empty(n * 8 * self.hidden_padded, dtype=np.float32)
+            w = np.empty(n * self._work_per_gait + LANES, dtype=np.float32)
             if len(self._work) >= 8:
                 self._work.pop(next(iter(self._work)))
             self._work[n] = w
@@ -116,9 +129,31 @@ class FusedMeanLSTM:
         if stroke.shape != (n, HISTORY_SAMPLES) or pitch.shape != (n, HISTORY_SAMPLES):
             raise ValueError(f"stroke {stroke.shape}, pitch {pitch.shape}: need ({n}, {HISTORY_SAMPLES}) each")
         out = np.empty(n)
-        _fused_lstm.lstm_mean(n, self.hidden, self.hidden_padded, self.w_hh, self.w_angles, self.w_static,
+        _fused_lstm.lstm_mean(n, self.hidden, self.columns, self.w_hh, self.w_angles, self.w_static,
                               self.bias, self.w_head, self.b_head,
                               np.ascontiguousarray(gaits, dtype=np.float64),
                               np.ascontiguousarray(stroke, dtype=np.float64),
                               np.ascontiguousarray(pitch, dtype=np.float64), self._work_for(n), out)
+        return out
+
+    def motor_angles(self, gaits: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(stroke_deg, pitch_deg)``, each ``(n, 50)``: ``MotorAngles50(gaits)`` computed in C (same bits)."""
+        if self._angles is None:
+            raise ValueError("no motor tables: construct FusedMeanLSTM with angles=MotorAngles50(...)")
+        g = np.ascontiguousarray(gaits, dtype=np.float64)
+        n = len(g)
+        stroke = np.empty((n, HISTORY_SAMPLES))
+        pitch = np.empty((n, HISTORY_SAMPLES))
+        s50, prow, na, nf, nph, amp0, f0, step_a, step_f = self._angles
+        _fused_lstm.motor_angles(n, g, s50, prow, na, nf, nph, amp0, f0, step_a, step_f, stroke, pitch)
+        return stroke, pitch
+
+    def mean_thrust_n(self, gaits: np.ndarray) -> np.ndarray:
+        """Cycle-mean thrust ``(n,)`` N of positive-half, validated gaits ``(n, 4)``: angles and network in C."""
+        g = np.ascontiguousarray(gaits, dtype=np.float64)
+        stroke, pitch = self.motor_angles(g)
+        n = len(g)
+        out = np.empty(n)
+        _fused_lstm.lstm_mean(n, self.hidden, self.columns, self.w_hh, self.w_angles, self.w_static,
+                              self.bias, self.w_head, self.b_head, g, stroke, pitch, self._work_for(n), out)
         return out

@@ -356,7 +356,7 @@ class LSTMForwardModel(_FastFold, SymmetricForwardModel):
         self._ort_mean = None  # (session, {batch: (x, out, io_binding)}) of FoldedMeanLSTM
         self._use_onnx_below = ONNX_BELOW if (backend == "auto" and onnxruntime_available()) else 0
         use_fused = backend == "fused" or (backend == "auto" and fused_mod.available())
-        self._fused = fused_mod.FusedMeanLSTM(self.module, zscore) if use_fused else None
+        self._fused = fused_mod.FusedMeanLSTM(self.module, zscore, self.angles) if use_fused else None
 
     # -- backends ---------------------------------------------------------------
     def _new_session(self, model_bytes: bytes):
@@ -412,9 +412,9 @@ class LSTMForwardModel(_FastFold, SymmetricForwardModel):
         backend = backend or self.backend
         if len(gaits) == 0:
             return np.zeros(0) if mean_only else np.zeros((0, HISTORY_SAMPLES))
-        stroke, pitch = self.angles(gaits)
         if mean_only and self._fused is not None and backend in ("auto", "fused"):
-            return self._fused(gaits, stroke, pitch)
+            return self._fused.mean_thrust_n(gaits)  # MotorAngles50's arithmetic and the network, in C
+        stroke, pitch = self.angles(gaits)
         if backend == "fused":
             backend = "lean"  # histories: the kernel computes cycle means only
         if backend == "auto":
