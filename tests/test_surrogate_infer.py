@@ -126,3 +126,14 @@ def test_load_default_predicts_finite_thrust():
     assert t[0] == -t[2]
     assert t[0] > 0.05  # a strong positive gait pushes forward
     assert load_default_dnn().mean_thrust_n(g[:1])[0] > 0.05
+
+
+def test_onnx_sessions_do_not_spin_and_use_one_thread_unless_asked(model):
+    pytest.importorskip("onnxruntime", reason="onnxruntime not installed (extra 'onnx')")
+    for threads, expected in ((1, 1), (None, 1), (2, 2)):
+        m = infer.LSTMForwardModel(model.module, model.zscore, backend="onnx", threads=threads)
+        opts = m._session().get_session_options()
+        assert opts.intra_op_num_threads == expected
+        assert opts.inter_op_num_threads == 1
+        assert opts.get_session_config_entry("session.intra_op.allow_spinning") == "0"
+        assert opts.get_session_config_entry("session.inter_op.allow_spinning") == "0"

@@ -35,7 +35,7 @@
 
 #define VL 16
 typedef float v16 __attribute__((vector_size(64)));
-typedef float v16u __attribute__((vector_size(64), aligned(4)));  /* unaligned loads/stores */
+typedef float v16u __attribute__((vector_size(64), aligned(4), may_alias));  /* unaligned loads/stores */
 typedef int vi16 __attribute__((vector_size(64)));
 
 /* m ? a : b lane by lane (m from a vector comparison: all ones or zero); C has no vector ?: */
