@@ -138,7 +138,40 @@ static void preact4(int col, int b, int t, int K, int GP, int HP, const float *w
   STORE(3, b + 3);
 }
 
-/* the same for gait b alone (the batch remainder, and batch 1) */
+/* the same for the batch remainder of 3, 2 or 1 gaits (the weights still come from L1) */
+static void preact3(int col, int b, int t, int K, int GP, int HP, const float *whh, const float *wx,
+                    const float *base, const double *stroke, const double *pitch, const float *hprev,
+                    float *gates) {
+  const float *blk = whh + col;
+  INIT(0, b);
+  INIT(1, b + 1);
+  INIT(2, b + 2);
+  for (int k = 0; k < K; k++) {
+    WEIGHTS;
+    FMA(0);
+    FMA(1);
+    FMA(2);
+  }
+  STORE(0, b);
+  STORE(1, b + 1);
+  STORE(2, b + 2);
+}
+
+static void preact2(int col, int b, int t, int K, int GP, int HP, const float *whh, const float *wx,
+                    const float *base, const double *stroke, const double *pitch, const float *hprev,
+                    float *gates) {
+  const float *blk = whh + col;
+  INIT(0, b);
+  INIT(1, b + 1);
+  for (int k = 0; k < K; k++) {
+    WEIGHTS;
+    FMA(0);
+    FMA(1);
+  }
+  STORE(0, b);
+  STORE(1, b + 1);
+}
+
 static void preact1(int col, int b, int t, int K, int GP, int HP, const float *whh, const float *wx,
                     const float *base, const double *stroke, const double *pitch, const float *hprev,
                     float *gates) {
@@ -151,9 +184,9 @@ static void preact1(int col, int b, int t, int K, int GP, int HP, const float *w
   STORE(0, b);
 }
 
-/* Gait b alone over WIDE columns (25 accumulators: 25 of the 32 vector registers): row k of
- * W_hh is then read as one contiguous run, the pattern the hardware prefetcher streams
- * best from L2 (a single gait reuses no weight, so the 80-column blocks buy nothing). */
+/* A batch of one gait over WIDE columns (25 accumulators: 25 of the 32 vector registers):
+ * row k of W_hh is then read as one contiguous run, the pattern the hardware prefetcher
+ * streams best from L2 (one gait reuses no weight, so the 80-column blocks buy nothing). */
 #define WIDE_NV 25
 #define WIDE (WIDE_NV * VL)
 static void preact1_wide(int col, int b, int t, int K, int GP, int HP, const float *whh, const float *wx,
@@ -196,16 +229,20 @@ static void lstm_mean(int n, int K, int GP, const float *whh, const float *wx, c
   for (int t = 0; t < 50; t++) {
     const float *hprev = (t & 1) ? h1 : h0;
     float *hnext = (t & 1) ? h0 : h1;
-    const int n4 = n / 4 * 4;
-    for (int col = 0; col < GP; col += CB)
-      for (int b = 0; b < n4; b += 4) preact4(col, b, t, K, GP, HP, whh, wx, base, stroke, pitch, hprev, gates);
-    for (int b = n4; b < n; b++) {
-      if (GP % WIDE == 0)
-        for (int col = 0; col < GP; col += WIDE)
-          preact1_wide(col, b, t, K, GP, HP, whh, wx, base, stroke, pitch, hprev, gates);
-      else
-        for (int col = 0; col < GP; col += CB)
-          preact1(col, b, t, K, GP, HP, whh, wx, base, stroke, pitch, hprev, gates);
+    if (n == 1 && GP % WIDE == 0) {
+      for (int col = 0; col < GP; col += WIDE)
+        preact1_wide(col, 0, t, K, GP, HP, whh, wx, base, stroke, pitch, hprev, gates);
+    } else {
+      const int n4 = n / 4 * 4;
+      for (int col = 0; col < GP; col += CB) {
+        for (int b = 0; b < n4; b += 4) preact4(col, b, t, K, GP, HP, whh, wx, base, stroke, pitch, hprev, gates);
+        switch (n - n4) {
+          case 3: preact3(col, n4, t, K, GP, HP, whh, wx, base, stroke, pitch, hprev, gates); break;
+          case 2: preact2(col, n4, t, K, GP, HP, whh, wx, base, stroke, pitch, hprev, gates); break;
+          case 1: preact1(col, n4, t, K, GP, HP, whh, wx, base, stroke, pitch, hprev, gates); break;
+          default: break;
+        }
+      }
     }
     for (int b = 0; b < n; b++) {
       const float *a = gates + (size_t)b * GP;
