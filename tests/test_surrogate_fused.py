@@ -131,3 +131,31 @@ def test_kernel_motor_angles_are_motor_angles50_bit_for_bit(shipped):
         np.testing.assert_array_equal(kernel.motor_angles(g[i:i + 1])[0], s1)
         np.testing.assert_array_equal(kernel.motor_angles(g[i:i + 1])[1], p1)
     np.testing.assert_array_equal(kernel.mean_thrust_n(g), kernel(g, s_ref, p_ref))
+
+
+@needs_kernel
+@pytest.mark.parametrize("name", ["hjps", "gps"])
+def test_searchers_give_the_same_gaits_and_losses_with_the_kernel(shipped, monkeypatch, name):
+    """End to end: the pattern searches take the same steps; losses move by float32 rounding only.
+
+    Bound 1e-6 absolute plus 1e-6 relative on the loss: the loss carries the thrust's own
+    rounding (~4e-7 N, see the module docstring), which a relative bound alone would
+    magnify where the thrust loss is small. (Swapping the existing torch and lean/onnx
+    paths moves these losses by up to 4e-7 too.) MC and map pick among near-ties and can
+    pick another gait on any float change, so they are not compared gait for gait.
+    """
+    from controllers.inverse import make_searcher
+
+    with_kernel = shipped.with_backend("auto")
+    assert with_kernel._fused is not None
+    monkeypatch.setattr(fused, "available", lambda: False)
+    current = shipped.with_backend("auto")  # the paths auto chose before the kernel
+    assert current._fused is None
+    rng = np.random.default_rng(11)
+    for _ in range(6):
+        target = rng.uniform(-0.8, 0.8)
+        start = _in_domain(1, rng)[0]
+        a = make_searcher(name, current).search(target, start, 0.95, 0.05)
+        b = make_searcher(name, with_kernel).search(target, start, 0.95, 0.05)
+        np.testing.assert_array_equal(b.gait, a.gait)
+        np.testing.assert_allclose(b.loss, a.loss, rtol=1e-6, atol=1e-6)
