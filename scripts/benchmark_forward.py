@@ -1,12 +1,16 @@
 """Benchmark the LSTM forward model: microseconds per gait of ``mean_thrust_n``.
 
-Runs every backend (plain torch ``nn.LSTM``, the lean recurrence, onnxruntime, and
-``auto``) at batch sizes 1, 8, 50 and 500 on one core (``torch.set_num_threads(1)``,
-onnxruntime with one intra-op thread) and reports medians over repeated calls, with
-the minimum in brackets (on a shared machine the minimum is the cost without
-contention). The
-time is the whole ``mean_thrust_n`` call: validation, symmetry fold, motor histories
-and network. Budget (issue 3): <= 40 us per gait at batch 50, <= 150 us at batch 1.
+Runs every backend (the model's torch ``nn.LSTM`` path, the lean recurrence,
+onnxruntime, the fused C kernel and ``auto``) at the batch sizes the searchers use
+(1, 8, 17, 50, 122) on one core (``torch.set_num_threads(1)``, one-thread BLAS and
+onnxruntime) and reports the median and the 99th percentile per gait over repeated
+calls. The time is the whole ``mean_thrust_n`` call: validation, symmetry fold, motor
+histories and network. Reference, in the same run: a plain ``torch.nn.LSTM(6, 100)``
+forward at batch 50 (the recurrence alone, no inputs, head or fold). At each batch size
+the paths are called in turn, one call each per round, so that every one of them sees
+the same load on a shared machine.
+Budget (issue 13): <= 40 us per gait at batch 50, <= 100 us at batch 1, and at most
+0.75x the plain ``nn.LSTM`` at batch 50.
 
 Usage::
 
@@ -29,55 +33,81 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 from finsim import gait as gait_mod  # noqa: E402
-from finsim.motor import DEFAULT_MOTOR  # noqa: E402
 from finsim.surrogate import DEFAULT_LSTM, load  # noqa: E402
+from finsim.surrogate import fused  # noqa: E402
 from finsim.surrogate.infer import MotorAngles50, onnxruntime_available  # noqa: E402
 
-BATCHES = (1, 8, 50, 500)
+BATCHES = (1, 8, 17, 50, 122)
+ANGLES = "motor angles (`MotorAngles50`, numpy)"
+REF = "plain `torch.nn.LSTM(6, 100)` forward (reference)"
 SECTION = "## Forward models (LSTM inference)"
-READING = """Reading. **Batch 1: met** (`auto` = `onnx`, ~131-135 us against 150). The onnx
-mean-thrust path runs a folded graph (z-scores in the weights, time-major input, the
-cycle mean before the head: one LSTM node, no transposes or normalisation nodes)
-through IOBinding on numpy buffers bound once per batch size; in the same run that cut
-the session call from ~112 to ~100 us at batch 1 and the whole call from ~158 to
-~134 us (batch 8: ~82 to ~69 us per gait). Of the remaining ~134 us, onnxruntime is
-~100 (50 steps at ~2 us), the motor angles ~20 and validation and copies ~15. Session
-options made no difference: onnxruntime already defaults to ORT_ENABLE_ALL and
-sequential execution, and one intra-op thread is set.
+READING = """Reading. `auto` now sends every mean-thrust call to the fused C kernel
+(`finsim/surrogate/fused.py`, `_fused_lstm.c`) when it is built, and otherwise keeps
+the earlier choice (onnx below batch 100, lean above); thrust histories are unchanged.
+One call is one pass in C: MotorAngles50's interpolation (the same float64 arithmetic,
+bit for bit), the input projection (static kinematics x W once per gait, the two angle
+columns per step as the accumulators' start value), then per step the recurrent product
+with the 80 gate columns of 4 gaits held in 20 AVX-512 registers through all K = 100
+terms (each 32 kB weight block stays in L1 while every gait uses it), and one pass of
+gates and cell update per gait; the head is applied to the mean hidden state. float32,
+one thread, the GIL released, no allocation per call beyond the (n,) result.
 
-With the folded graph onnxruntime is also the faster path up to batch ~100 (equal to
-lean there; lean wins at 200 and 500), so `auto` now uses it below batch 100 (was 16).
+Where the time goes (kernel alone, minimum over repeated calls, load 1-3): at batch 50
+~33 us per gait, of which the recurrent product ~28 (4.0 MFLOP per gait at ~145
+GFLOP/s; a register-only FMA loop reaches 166-187 GFLOP/s on this core) and gates, cell
+update and input projection ~5. At batch 1 ~62 us: W_hh (160 kB) does not fit the
+48 kB L1, so every step streams it from L2 (~1.25 us a step); a lone gait therefore uses
+one 25-register row over all 400 columns, which the prefetcher streams best (66 -> 62
+us). The Python part (validation, fold) adds ~5 us at batch 1 and < 1 us per gait at 50.
 
-**Batch 50: not met** (~54-58 us minimum against 40, `onnx` a few us under `lean`). Per gait
-and step the recurrence is one (batch x 107) @ (107 x 400) float32 product plus the
-gate nonlinearities and the cell update. The product alone costs ~26 us per gait
-(50 steps x 26 us / 50 gaits: 4.3 MFLOP per gait at ~165 GFLOP/s, about the AVX-512
-float32 peak of one core of this Xeon), and the motor angles ~4 us, so 30 of the 40 us
-go before any gate math. The gates and cell update cost ~30 us more as 6 torch ops per
-step, and onnxruntime's fused LSTM kernel is no faster in total. Meeting 40 would need
-the gate math at <= 10 us per gait: a compiled fused cell kernel (numba or a C
-extension would add a build dependency; `torch.compile` took 48 s to compile and ran a
-slower step). Lower precision (bf16/AMX) would break the 1e-5 parity. Tried and not
-kept, measured in the same run: one sigmoid over all four gates (g rows scaled by 2,
-tanh(a) = 2 sigmoid(2a) - 1) saved ~3 us per gait, inside the noise, and used up the
-1e-5 parity margin (1.0e-5 at batch 50); a feature-major layout (contiguous gate
-blocks) was no faster; numpy/OpenBLAS, `F.linear`, a transposed product and K = 128
-padding were slower in earlier runs. Figures measured while other jobs ran (load
-average in the header line) are inflated; the minimum in brackets is the better guide
-to the cost on an idle core."""
+Steps, each measured against the one before (kernel alone, minimum, same loads): the
+first version (448 columns padded to 16-unit blocks [i f o g], gates on registers,
+`vdivps`) ran 42-45 us per gait at batch 50 and 85 at batch 1; rcp14 + one Newton step
+for the reciprocal in tanh: 38 and 65; the unpadded 400-column layout in 80-column
+blocks kept in L1: 33 at 50; MotorAngles50 in C instead of numpy: -4 us per gait at 50
+and -18 us at batch 1 (whole call); remainders of 2 and 3 gaits in the L1 blocks
+instead of lone rows: whole call 35.2 -> 33.4 at 50. Not tried: numba (its loops would
+need a vectorised tanh, i.e. SVML, another package, and give no hold on register
+blocking; the C file needs only the compiler that setuptools already drives).
+
+Accuracy: tanh is Eigen's rational approximation (max error 3.4e-7), sigmoid(x) =
+0.5 tanh(x / 2) + 0.5 with the 1/2 folded exactly into the i, f, o weights. On the
+864-gait grid the kernel is within 6.3e-7 N of the torch reference (the lean path:
+5.0e-7); `tests/test_surrogate_fused.py` holds it to 1e-6 N + 1e-6 relative, and HJPS
+and GPS take the same gaits as before with losses within 1e-6.
+
+Build: `pyproject.toml` declares the extension (optional, `-O3 -march=native`: it is
+built where it runs; setuptools calls the `ext-modules` table experimental). Without a
+C compiler the install still succeeds, the kernel's tests skip with the reason and
+`auto` falls back. onnxruntime sessions now run with spinning off and one intra-op
+thread unless `threads` asks for more. The machine was shared with other jobs (load
+average in the header line), which inflates medians and most p99s; the paths are
+called in turn within each batch size, so they are comparable within a column."""
 DOC = Path(__file__).resolve().parents[1] / "docs" / "benchmarks.md"
 
 
-def median_us_per_gait(fn, gaits, min_time_s: float = 0.6, min_reps: int = 15) -> tuple[float, float]:
-    """``(median, min)`` us per gait of ``fn(gaits)``; the min shows the cost without contention."""
-    fn(gaits)  # warm up (buffers, onnx session)
-    times = []
+def _stats_us_per_gait(times, n) -> tuple[float, float]:
+    t = np.asarray(times) * 1e6 / n
+    return float(np.median(t)), float(np.percentile(t, 99))
+
+
+def interleaved_us_per_gait(fns: dict, n: int, min_time_s: float = 1.5, min_reps: int = 200) -> dict:
+    """``{name: (median, p99)}`` us per gait of each ``fns[name]()`` (a call on ``n`` gaits).
+
+    One repetition calls every function once, in turn, so that a change of load on the
+    shared machine (other jobs starting or stopping) falls on all of them alike; the
+    first round is a warm-up (buffers, onnx sessions).
+    """
+    for fn in fns.values():
+        fn()
+    times = {name: [] for name in fns}
     start = time.perf_counter()
-    while len(times) < min_reps or time.perf_counter() - start < min_time_s:
-        t0 = time.perf_counter()
-        fn(gaits)
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times)) * 1e6 / len(gaits), float(np.min(times)) * 1e6 / len(gaits)
+    while len(times[next(iter(fns))]) < min_reps or time.perf_counter() - start < min_time_s:
+        for name, fn in fns.items():
+            t0 = time.perf_counter()
+            fn()
+            times[name].append(time.perf_counter() - t0)
+    return {name: _stats_us_per_gait(t, n) for name, t in times.items()}
 
 
 def main() -> int:
@@ -89,59 +119,50 @@ def main() -> int:
     rng = np.random.default_rng(args.seed)
     model = load(DEFAULT_LSTM, kind="lstm", backend="torch")
     load_start = os.getloadavg()[0]
-    backends = ["torch", "lean"] + (["onnx"] if onnxruntime_available() else []) + ["auto"]
+    backends = (["torch", "lean"] + (["onnx"] if onnxruntime_available() else [])
+                + (["fused"] if fused.available() else []) + ["auto"])
+    gaits = {n: gait_mod.project_to_domain(rng.uniform(gait_mod.LOWER, gait_mod.UPPER, size=(n, 4)))
+             for n in BATCHES}
+    # the reference: a plain nn.LSTM(6, 100), time-major (50 steps, batch 50, 6), one thread
+    ref_lstm = torch.nn.LSTM(6, 100).eval()
+    x50 = torch.randn(50, 50, 6)
     rows = {}
     for n in BATCHES:
-        g = gait_mod.project_to_domain(rng.uniform(gait_mod.LOWER, gait_mod.UPPER, size=(n, 4)))
-        for b in backends:
-            rows[(b, n)] = median_us_per_gait(model.with_backend(b).mean_thrust_n, g)
-        angles = MotorAngles50()
-        rows[("motor angles (lean)", n)] = median_us_per_gait(angles, g)
-        rows[("motor histories (MotorModel)", n)] = median_us_per_gait(
-            lambda x: DEFAULT_MOTOR.histories(x, samples_per_cycle=50), g)
-    names = backends + ["motor angles (lean)", "motor histories (MotorModel)"]
+        g = gaits[n]
+        fns = {b: (lambda m=model.with_backend(b): m.mean_thrust_n(g)) for b in backends}
+        fns[ANGLES] = lambda a=MotorAngles50(): a(g)
+        if n == 50:
+            fns[REF] = lambda: ref_lstm(x50)
+        with torch.inference_mode():
+            for name, stats in interleaved_us_per_gait(fns, n).items():
+                rows[(name, n)] = stats
+    auto50, ref50 = rows[("auto", 50)], rows[(REF, 50)]
+    names = backends + [ANGLES, REF]
     lines = ["| path | " + " | ".join(f"batch {n}" for n in BATCHES) + " |",
              "|---|" + "---:|" * len(BATCHES)]
     for b in names:
         label = f"`mean_thrust_n`, backend `{b}`" if b in backends else b
-        lines.append(f"| {label} | " + " | ".join(f"{rows[(b, n)][0]:.1f} ({rows[(b, n)][1]:.1f})"
-                                                 for n in BATCHES) + " |")
-    # the lean recurrence's per-step parts at batch 50, as a cost per gait (x 50 steps / 50 gaits)
-    lean = model.lean
-    n = 50
-    z = torch.randn(n, lean.w_aug.shape[0])
-    gates = torch.empty(n, lean.w_aug.shape[1])
-    hs = lean.hidden
-    c, tc, hout = torch.zeros(n, hs), torch.empty(n, hs), torch.empty(n, hs + 7)[:, :hs]
-
-    def matmul(_):
-        torch.mm(z, lean.w_aug, out=gates)
-
-    def cell(_):
-        gates[:, :3 * hs].sigmoid_()
-        gates[:, 3 * hs:].tanh_()
-        c.mul_(gates[:, hs:2 * hs]).addcmul_(gates[:, :hs], gates[:, 3 * hs:])
-        torch.tanh(c, out=tc)
-        torch.mul(gates[:, 2 * hs:3 * hs], tc, out=hout)
-
-    with torch.inference_mode():
-        parts = {name: median_us_per_gait(f, np.zeros((1, 4)), min_time_s=0.3) for name, f in
-                 (("lean step: matrix product", matmul), ("lean step: gates and cell update", cell))}
-    lines.append("")
-    lines.append("| lean recurrence at batch 50, per gait (= one step's cost) | median (min) |")
-    lines.append("|---|---:|")
-    for name, (med, mn) in parts.items():
-        lines.append(f"| {name} | {med:.1f} ({mn:.1f}) |")
+        cells = [f"{rows[(b, n)][0]:.1f} ({rows[(b, n)][1]:.1f})" if (b, n) in rows else "" for n in BATCHES]
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    lines.append(f"| ratio `auto` / reference | | | | {auto50[0] / ref50[0]:.2f} ({auto50[1] / ref50[1]:.2f}) | |")
     table = "\n".join(lines)
-    env = (f"{platform.processor() or platform.machine()}, torch {torch.__version__}, 1 thread; "
-           f"median (min) of repeated calls, us per gait; load average {load_start:.1f} on 2 cores at the start")
+    cpu = platform.processor() or platform.machine()
+    env = (f"{cpu}, torch {torch.__version__}, 1 thread, fused kernel "
+           f"{'built' if fused.available() else 'not built'}; median (p99) of repeated calls, us per gait; "
+           f"load average {load_start:.1f} on 2 cores at the start")
     print(env)
     print(table)
+    at1, at50 = rows[("auto", 1)][0], rows[("auto", 50)][0]
+    print(f"targets: batch 50 <= 40 us: {at50:.1f} ({'met' if at50 <= 40 else 'NOT met'}); "
+          f"batch 1 <= 100 us: {at1:.1f} ({'met' if at1 <= 100 else 'NOT met'}); "
+          f"<= 0.75x plain nn.LSTM at 50: {auto50[0] / ref50[0]:.2f}x "
+          f"({'met' if auto50[0] <= 0.75 * ref50[0] else 'NOT met'})")
     if args.write:
         body = (f"{SECTION}\n\n`python scripts/benchmark_forward.py --write` ({env}). Whole "
                 "`mean_thrust_n` call: validation, symmetry fold, motor histories, network. "
-                "Budget: <= 40 us/gait at batch 50, <= 150 us at batch 1. The motor rows are "
-                "the input-history part alone.\n\n" + table + "\n\n" + READING + "\n")
+                "Budget: <= 40 us/gait at batch 50, <= 100 us at batch 1, <= 0.75x a plain "
+                "`nn.LSTM(6, 100)` at batch 50 in the same run. The motor row is the "
+                "numpy input-history part alone (the fused path computes it in C).\n\n" + table + "\n\n" + READING + "\n")
         text = DOC.read_text() if DOC.exists() else "# Benchmarks\n"
         if SECTION in text:
             head, rest = text.split(SECTION, 1)
