@@ -50,7 +50,8 @@ columns per step as the accumulators' start value), then per step the recurrent 
 with the 80 gate columns of 4 gaits held in 20 AVX-512 registers through all K = 100
 terms (each 32 kB weight block stays in L1 while every gait uses it), and one pass of
 gates and cell update per gait; the head is applied to the mean hidden state. float32,
-one thread, the GIL released, no allocation per call beyond the (n,) result.
+one thread, the GIL released; buffers are kept per batch size, so a call allocates only
+its (n,) result.
 
 Where the time goes (kernel alone, minimum over repeated calls, load 1-3): at batch 50
 ~33 us per gait, of which the recurrent product ~28 (4.0 MFLOP per gait at ~145
@@ -62,11 +63,11 @@ us). The Python part (validation, fold) adds ~5 us at batch 1 and < 1 us per gai
 
 Steps, each measured against the one before (kernel alone, minimum, same loads): the
 first version (448 columns padded to 16-unit blocks [i f o g], gates on registers,
-`vdivps`) ran 42-45 us per gait at batch 50 and 85 at batch 1; rcp14 + one Newton step
-for the reciprocal in tanh: 38 and 65; the unpadded 400-column layout in 80-column
-blocks kept in L1: 33 at 50; MotorAngles50 in C instead of numpy: -4 us per gait at 50
-and -18 us at batch 1 (whole call); remainders of 2 and 3 gaits in the L1 blocks
-instead of lone rows: whole call 35.2 -> 33.4 at 50. Not tried: numba (its loops would
+`vdivps`) ran 42-45 us per gait at batch 50 and 80-85 at batch 1; rcp14 + one Newton
+step for the reciprocal in tanh: 38 and 65; the unpadded 400-column layout in 80-column
+blocks kept in L1: 33 at 50; MotorAngles50 in C: 1.5-1.8 us at batch 1 against ~20 for
+numpy (the motor row above); remainders of 2 and 3 gaits in the L1 blocks instead of
+lone rows: whole call 35.2 -> 33.4 at 50. Not tried: numba (its loops would
 need a vectorised tanh, i.e. SVML, another package, and give no hold on register
 blocking; the C file needs only the compiler that setuptools already drives).
 

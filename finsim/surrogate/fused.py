@@ -114,11 +114,13 @@ class FusedMeanLSTM:
                             float(angles._amp0), float(angles._f0),
                             float(motor_mod.TABLE_AMP_STEP_DEG), float(motor_mod.TABLE_FREQ_STEP_HZ))
 
-    def _work_for(self, n: int) -> np.ndarray:
-        """The kernel's scratch (base, gate pre-activations, two h buffers, c, sum of h) for batch size ``n``."""
+    def _work_for(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Scratch for batch size ``n``: the kernel's (base, gate pre-activations, two h
+        buffers, c, sum of h) and the stroke and pitch histories ``(n, 50)``."""
         w = self._work.get(n)
         if w is None:
-            w = np.empty(n * self._work_per_gait + LANES, dtype=np.float32)
+            w = (np.empty(n * self._work_per_gait + LANES, dtype=np.float32),
+                 np.empty((n, HISTORY_SAMPLES)), np.empty((n, HISTORY_SAMPLES)))
             if len(self._work) >= 8:
                 self._work.pop(next(iter(self._work)))
             self._work[n] = w
@@ -133,27 +135,29 @@ class FusedMeanLSTM:
                               self.bias, self.w_head, self.b_head,
                               np.ascontiguousarray(gaits, dtype=np.float64),
                               np.ascontiguousarray(stroke, dtype=np.float64),
-                              np.ascontiguousarray(pitch, dtype=np.float64), self._work_for(n), out)
+                              np.ascontiguousarray(pitch, dtype=np.float64), self._work_for(n)[0], out)
         return out
 
     def motor_angles(self, gaits: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(stroke_deg, pitch_deg)``, each ``(n, 50)``: ``MotorAngles50(gaits)`` computed in C (same bits)."""
+        g = np.ascontiguousarray(gaits, dtype=np.float64)
+        stroke, pitch = np.empty((len(g), HISTORY_SAMPLES)), np.empty((len(g), HISTORY_SAMPLES))
+        self._angles_into(g, stroke, pitch)
+        return stroke, pitch
+
+    def _angles_into(self, g, stroke, pitch):
         if self._angles is None:
             raise ValueError("no motor tables: construct FusedMeanLSTM with angles=MotorAngles50(...)")
-        g = np.ascontiguousarray(gaits, dtype=np.float64)
-        n = len(g)
-        stroke = np.empty((n, HISTORY_SAMPLES))
-        pitch = np.empty((n, HISTORY_SAMPLES))
         s50, prow, na, nf, nph, amp0, f0, step_a, step_f = self._angles
-        _fused_lstm.motor_angles(n, g, s50, prow, na, nf, nph, amp0, f0, step_a, step_f, stroke, pitch)
-        return stroke, pitch
+        _fused_lstm.motor_angles(len(g), g, s50, prow, na, nf, nph, amp0, f0, step_a, step_f, stroke, pitch)
 
     def mean_thrust_n(self, gaits: np.ndarray) -> np.ndarray:
         """Cycle-mean thrust ``(n,)`` N of positive-half, validated gaits ``(n, 4)``: angles and network in C."""
         g = np.ascontiguousarray(gaits, dtype=np.float64)
-        stroke, pitch = self.motor_angles(g)
         n = len(g)
+        work, stroke, pitch = self._work_for(n)
+        self._angles_into(g, stroke, pitch)
         out = np.empty(n)
         _fused_lstm.lstm_mean(n, self.hidden, self.columns, self.w_hh, self.w_angles, self.w_static,
-                              self.bias, self.w_head, self.b_head, g, stroke, pitch, self._work_for(n), out)
+                              self.bias, self.w_head, self.b_head, g, stroke, pitch, work, out)
         return out
