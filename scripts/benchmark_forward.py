@@ -80,7 +80,10 @@ and GPS take the same gaits as before with losses within 1e-6.
 Build: `pyproject.toml` declares the extension (optional, `-O3 -march=native`: it is
 built where it runs; setuptools calls the `ext-modules` table experimental). Without a
 C compiler the install still succeeds, the kernel's tests skip with the reason and
-`auto` falls back. onnxruntime sessions now run with spinning off and one intra-op
+`auto` falls back. Built without AVX-512 the kernel is correct but slow (its 64-byte
+vectors spill: 200 us per gait at batch 50 built for x86-64-v2, 400 for v3, in
+development runs), so `auto` uses it only when the module says `SIMD == "avx512"`; an
+AVX2 variant with 8-wide blocks is not written. onnxruntime sessions now run with spinning off and one intra-op
 thread unless `threads` asks for more. The machine was shared with other jobs (load
 average in the header line), which inflates medians and most p99s; the paths are
 called in turn within each batch size, so they are comparable within a column."""

@@ -81,8 +81,11 @@ def test_a_gait_gets_the_same_bits_in_any_batch(shipped):
 
 
 @needs_kernel
+@pytest.mark.skipif(fused.available() and not fused.preferred(),
+                    reason="kernel built without AVX-512: auto does not use it")
 def test_auto_uses_the_kernel_for_means_and_lean_or_onnx_for_histories(shipped):
     auto = shipped.with_backend("auto")
+    assert auto._fused is not None
     fz = shipped.with_backend("fused")
     for n in (1, 50, 122):
         g = _in_domain(n, np.random.default_rng(40 + n))
@@ -102,7 +105,7 @@ def test_kernel_rejects_mismatched_histories(shipped):
 
 def test_without_the_kernel_auto_falls_back_to_the_current_paths(untrained, monkeypatch):
     monkeypatch.setattr(fused, "_fused_lstm", None)
-    assert not fused.available()
+    assert not fused.available() and not fused.preferred()
     auto = untrained.with_backend("auto")
     assert auto._fused is None
     small = "onnx" if infer.onnxruntime_available() else "lean"
@@ -146,8 +149,7 @@ def test_searchers_give_the_same_gaits_and_losses_with_the_kernel(shipped, monke
     """
     from controllers.inverse import make_searcher
 
-    with_kernel = shipped.with_backend("auto")
-    assert with_kernel._fused is not None
+    with_kernel = shipped.with_backend("fused")
     monkeypatch.setattr(fused, "available", lambda: False)
     current = shipped.with_backend("auto")  # the paths auto chose before the kernel
     assert current._fused is None

@@ -390,4 +390,18 @@ static PyMethodDef methods[] = {
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_fused_lstm", "Fused LSTM cell kernel (one thread, float32).",
                                     -1, methods};
 
-PyMODINIT_FUNC PyInit__fused_lstm(void) { return PyModule_Create(&module); }
+/* SIMD says which code the compiler made: "avx512" (the fast one), or "generic" (correct, but
+ * the 64-byte vectors spill on 16-register AVX2 or SSE: 6-12x slower than the torch paths) */
+PyMODINIT_FUNC PyInit__fused_lstm(void) {
+  PyObject *m = PyModule_Create(&module);
+#if defined(__AVX512F__)
+  const char *simd = "avx512";
+#else
+  const char *simd = "generic";
+#endif
+  if (m != NULL && PyModule_AddStringConstant(m, "SIMD", simd) < 0) {
+    Py_DECREF(m);
+    return NULL;
+  }
+  return m;
+}

@@ -6,7 +6,8 @@ Step of the data flow: motor histories -> **surrogate** -> thrust (cycle mean).
 ``finsim/surrogate/_fused_lstm.c``, a small C extension built at install when a C
 compiler is there (``pyproject.toml``, ``[[tool.setuptools.ext-modules]]``, optional).
 Without it :func:`available` is False and :mod:`finsim.surrogate.infer` keeps its
-torch / onnxruntime paths; nothing else changes.
+torch / onnxruntime paths; nothing else changes. ``"auto"`` uses the kernel only where
+it was compiled for AVX-512 (:func:`preferred`).
 
 What the kernel does per call (float32, one thread, the GIL released, no allocation
 inside; the work buffer is kept per batch size here):
@@ -50,6 +51,16 @@ BLOCK_COLUMNS = 5 * LANES  # gate columns the kernel keeps in registers per gait
 def available() -> bool:
     """True when the compiled kernel is importable."""
     return _fused_lstm is not None
+
+
+def preferred() -> bool:
+    """True when the kernel is built and was compiled for AVX-512: what ``"auto"`` uses.
+
+    Built for a CPU without AVX-512 (the generic vector code), the kernel is correct but
+    its 64-byte vectors spill on 16 registers: 200-400 us per gait at batch 50 on this
+    project's machine (x86-64-v2 / v3 builds), slower than the torch and onnx paths.
+    """
+    return available() and getattr(_fused_lstm, "SIMD", "") == "avx512"
 
 
 class FusedMeanLSTM:

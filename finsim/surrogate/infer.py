@@ -26,7 +26,8 @@ LSTM backends (``backend=``):
 * ``"fused"``: mean thrust through the fused C kernel of :mod:`finsim.surrogate.fused`
   (optional: built at install when a C compiler is there); thrust histories go to
   ``"lean"``.
-* ``"auto"`` (default): ``"fused"`` for mean thrust when the kernel is built; otherwise
+* ``"auto"`` (default): ``"fused"`` for mean thrust when the kernel is built for
+  AVX-512 (``fused.preferred()``); otherwise
   (and for histories) ``"onnx"`` for batches below ``ONNX_BELOW`` when onnxruntime is
   installed, else ``"lean"``. The choices come from ``scripts/benchmark_forward.py``
   (``docs/benchmarks.md``).
@@ -355,7 +356,7 @@ class LSTMForwardModel(_FastFold, SymmetricForwardModel):
         self._ort = None
         self._ort_mean = None  # (session, {batch: (x, out, io_binding)}) of FoldedMeanLSTM
         self._use_onnx_below = ONNX_BELOW if (backend == "auto" and onnxruntime_available()) else 0
-        use_fused = backend == "fused" or (backend == "auto" and fused_mod.available())
+        use_fused = backend == "fused" or (backend == "auto" and fused_mod.preferred())
         self._fused = fused_mod.FusedMeanLSTM(self.module, zscore, self.angles) if use_fused else None
 
     # -- backends ---------------------------------------------------------------
