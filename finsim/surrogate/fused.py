@@ -78,6 +78,10 @@ class FusedMeanLSTM:
     and their motor angle histories ``(n, 50)`` deg (float64, as ``MotorAngles50``
     returns them); ``mean_thrust_n(gaits)`` makes the histories itself.
 
+    Buffers are reused between calls of the same batch size and the kernel runs with the
+    GIL released, so one instance must not be called from two threads at once (like the
+    lean and onnx paths' buffers): give each thread its own model.
+
     Raises:
       RuntimeError: the extension is not built (check :func:`available` first).
     """
