@@ -177,7 +177,7 @@ def test_grid_merges_runs_in_order_and_plots(tmp_path):
     assert len(rows) == 1 + 4 * 6
     assert [(r[15], r[16]) for r in rows[1::6]] == [("mc", "0.9"), ("mc", "1.0"), ("gps", "0.9"), ("gps", "1.0")]
     cl.write_outputs(cfg, summaries, tmp_path)
-    for name in ("closed_loop_fig5.png", "closed_loop_fig6.png", "closed_loop_summary.md"):
+    for name in ("fig6_position_thrust.png", "fig7_losses_per_weight.png", "closed_loop_summary.md"):
         assert (tmp_path / name).stat().st_size > 0
     assert summaries[0].physics_steps > 0 and summaries[0].sim_time_s > 0
 

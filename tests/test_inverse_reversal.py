@@ -109,3 +109,23 @@ def test_reversal_start_is_the_pitch_flip_when_its_loss_is_lower():
     same = Objective(SurfaceModel(), 0.5, FULL, 0.95, 0.05)
     choose_start(same)
     assert same.n_calls == 0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("plant", ["surrogate", "blade-element"])
+@pytest.mark.parametrize("name", ["mc", "hjps", "gps", "map"])
+def test_every_searcher_reverses_in_the_closed_loop_on_both_plants(plant, name):
+    # Walk targets 0.66, 0.12, 1.05, 1.76 m (seed 3): the PID brakes and reverses; every
+    # large request (|T| >= 0.6 N) is answered by a gait of the request's sign, and the
+    # reverse requests reach the saturated -1.2 N region.
+    from finsim import experiment as cl
+    from finsim import surrogate
+
+    cfg = cl.ClosedLoopConfig(n_targets=4, cycles_per_target=15, plant=plant, seed=3)
+    rows = list(cl.iter_closed_loop(cfg, name, 0.95, forward_model=surrogate.load_default()))
+    req = np.array([r["thrust_request_n"] for r in rows])
+    pred = np.array([r["thrust_pred_n"] for r in rows])
+    big = np.abs(req) >= 0.6
+    assert (req <= -0.6).sum() >= 5 and (req >= 0.6).sum() >= 5
+    np.testing.assert_array_equal(np.sign(pred[big]), np.sign(req[big]))
+    assert pred.min() < -1.0

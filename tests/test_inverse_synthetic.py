@@ -58,7 +58,7 @@ def test_run_writes_csv_figure_and_chains_gaits(tmp_path, capsys, monkeypatch):
         rows = list(csv.DictReader(fh))
     assert len(rows) == 3 * 3 * 10 * 3  # searchers x weights x data sets x requests
     assert list(rows[0]) == synthetic.CSV_COLUMNS
-    assert (tmp_path / "synthetic.png").stat().st_size > 10_000
+    assert (tmp_path / "fig5_synthetic.png").stat().st_size > 10_000
     assert "| gps |" in capsys.readouterr().out
     for r in rows:
         assert float(r["w_k"]) == pytest.approx(1 - float(r["w_t"]))

@@ -50,3 +50,18 @@ def test_config_targets_are_deterministic_and_default_to_the_walk():
 def test_bad_target_settings_are_named(changes, match):
     with pytest.raises(ValueError, match=match):
         cl.ClosedLoopConfig(**changes)
+
+
+def test_searcher_options_reach_the_searcher_and_bad_ones_are_named():
+    cfg = cl.config_from_dict({"searcher_options": {"mc": {"radius_steps_per_n": 30.0}}})
+    assert cfg.options_for("mc") == {"radius_steps_per_n": 30.0} and cfg.options_for("gps") == {}
+    from controllers.inverse import make_searcher
+    from controllers.inverse.analytic import AnalyticThrustModel
+
+    assert make_searcher("mc", AnalyticThrustModel(), **cfg.options_for("mc")).radius_steps_per_n == 30.0
+    with pytest.raises(ValueError, match="unknown option 'radius'"):
+        cl.ClosedLoopConfig(searcher_options=(("mc", "radius", 3.0),))
+    with pytest.raises(ValueError, match="unknown searcher 'nope'"):
+        cl.ClosedLoopConfig(searcher_options=(("nope", "mesh", 3.0),))
+    with pytest.raises(ValueError, match="must be a finite number"):
+        cl.ClosedLoopConfig(searcher_options=(("gps", "mesh", float("nan")),))

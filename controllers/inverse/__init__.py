@@ -44,19 +44,29 @@ def make_searcher(name: str, forward_model, **options) -> Searcher:
     Raises:
       ValueError: unknown name (the message lists the names) or a bad option (named).
     """
-    if name not in _CLASSES:
-        raise ValueError(f"unknown searcher {name!r}; choose from {', '.join(SEARCHERS)}")
+    allowed = option_names(name)
     cls, fixed = _CLASSES[name]
-    allowed = set()
-    for c in cls.__mro__:
-        if "__init__" in vars(c):
-            allowed |= set(inspect.signature(c.__init__).parameters)
-    allowed -= {"self", "forward_model", "common", "method"}
     unknown = sorted(set(options) - allowed)
     if unknown:
         raise ValueError(f"{name}: unknown option(s) {', '.join(unknown)}; "
                          f"allowed: {', '.join(sorted(allowed))}")
     return cls(forward_model, **fixed, **options)
+
+
+def option_names(name: str) -> set[str]:
+    """The keyword options ``make_searcher(name, ...)`` accepts.
+
+    Raises:
+      ValueError: unknown name (the message lists the names).
+    """
+    if name not in _CLASSES:
+        raise ValueError(f"unknown searcher {name!r}; choose from {', '.join(SEARCHERS)}")
+    cls, _ = _CLASSES[name]
+    allowed = set()
+    for c in cls.__mro__:
+        if "__init__" in vars(c):
+            allowed |= set(inspect.signature(c.__init__).parameters)
+    return allowed - {"self", "forward_model", "common", "method"}
 
 
 # name -> (class, the keyword arguments the name fixes)
@@ -67,5 +77,5 @@ _CLASSES = {"mc": (MonteCarloSearcher, {}), "hjps": (PatternSearcher, {}),
             "pymoo-ps": (PymooPatternSearcher, {})}
 
 
-__all__ = ["make_searcher", "SearchResult", "Objective", "Searcher", "SEARCHERS",
+__all__ = ["make_searcher", "option_names", "SearchResult", "Objective", "Searcher", "SEARCHERS",
            "PAPER_SEARCHERS", "OWN_SEARCHERS", "PEER_SEARCHERS", "MAX_TARGET_N"]

@@ -68,5 +68,5 @@ def run(args: argparse.Namespace) -> int:
           f"{wall:.1f} s wall with {args.workers} worker(s): {steps / wall:,.0f} physics steps/s, "
           f"real-time factor {sim / wall:.1f}")
     print(f"wrote {out / 'closed_loop.csv'}, {out / 'closed_loop_summary.md'}, "
-          f"{out / 'closed_loop_fig5.png'}, {out / 'closed_loop_fig6.png'}")
+          f"{out / 'fig6_position_thrust.png'}, {out / 'fig7_losses_per_weight.png'}")
     return 0

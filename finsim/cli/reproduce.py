@@ -46,8 +46,16 @@ def run(args: argparse.Namespace) -> int:
     if n_requests < 1:
         raise ValueError(f"--synthetic-requests = {n_requests}: must be >= 1")
     one_torch_thread()  # one core per process, as onboard; see docs/benchmarks.md
+    command = " ".join(
+        ["finsim reproduce", f"--out {args.out}", f"--seed {seed}", f"--workers {args.workers}",
+         f"--plant {args.plant}"]
+        + ([f"--searchers {','.join(searchers)}"] if args.searchers else [])
+        + ([f"--targets {args.targets}"] if args.targets is not None else [])
+        + ([f"--cycles-per-target {args.cycles_per_target}"] if args.cycles_per_target is not None else [])
+        + ([f"--synthetic-requests {args.synthetic_requests}"] if args.synthetic_requests is not None else [])
+        + (["--quick"] if args.quick else []))
     res = reproduce(config, Path(args.out), args.workers, n_requests, quick=args.quick,
-                    out_label=args.out)
+                    out_label=args.out, command=command)
     steps, wall_cl, sim = res["physics_steps"], res["closed_loop_wall_s"], res["sim_time_s"]
     print(res["timing_md"])
     print(f"closed loop: {steps:,} physics steps, {steps / wall_cl:,.0f} steps/s, "

@@ -50,7 +50,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="torch CPU threads for the forward model, count (1: one core, as onboard)")
     args_mod.add_seed_argument(parser, what="the request sequences and the Monte Carlo samples")
     args_mod.add_out_argument(parser, default="results/synthetic",
-                             what="output folder for synthetic.csv, summary.csv and synthetic.png")
+                             what="output folder for synthetic.csv, summary.csv and fig5_synthetic.png")
     cliconfig.add_config_defaults(parser, cli_defaults())
 
 
@@ -93,6 +93,6 @@ def run(args: argparse.Namespace) -> int:
     model = resolve_forward_model(args.model, "--model")
     out = Path(args.out)
     rows, summary = run_synthetic(model, names, weights, seed, args.n_requests, out)
-    print(f"model: {args.model}; {len(rows)} requests; CSV {out / 'synthetic.csv'}; figure {out / 'synthetic.png'}")
+    print(f"model: {args.model}; {len(rows)} requests; CSV {out / 'synthetic.csv'}; figure {out / 'fig5_synthetic.png'}")
     print(format_summary(summary))
     return 0

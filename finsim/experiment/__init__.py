@@ -7,7 +7,7 @@ inverse model alone.
 * :mod:`.config`: :class:`ClosedLoopConfig` and its TOML;
 * :mod:`.loop`: one closed-loop run (:func:`iter_closed_loop`, :func:`run_closed_loop`);
 * :mod:`.grid`: every searcher x weight in worker processes (:func:`run_grid`);
-* :mod:`.report`: Table 3 and Figures 5 and 6 (:func:`write_outputs`);
+* :mod:`.report`: Table 3 and Figures 6 and 7 (:func:`write_outputs`);
 * :mod:`.synthetic`, :mod:`.sweep`, :mod:`.reproduce`: the other jobs.
 
 The closed loop's public names are re-exported here.
@@ -19,10 +19,10 @@ from finsim.experiment.config import (DEFAULT_SEARCHERS, DEFAULT_WEIGHTS, Closed
                                       config_from_dict, known_searchers, load_config)
 from finsim.experiment.grid import merge_csvs, run_file_name, run_grid
 from finsim.experiment.loop import CSV_COLUMNS, RunSummary, iter_closed_loop, make_plant, run_closed_loop
-from finsim.experiment.report import (PAPER_TABLE3, per_weight_markdown, plot_figure5, plot_figure6,
+from finsim.experiment.report import (PAPER_TABLE3, per_weight_markdown, plot_figure6, plot_figure7,
                                       table3, table3_markdown, write_outputs)
 
 __all__ = ["CSV_COLUMNS", "DEFAULT_SEARCHERS", "DEFAULT_WEIGHTS", "PAPER_TABLE3", "ClosedLoopConfig",
            "RunSummary", "config_from_dict", "iter_closed_loop", "known_searchers", "load_config",
-           "make_plant", "merge_csvs", "per_weight_markdown", "plot_figure5", "plot_figure6",
+           "make_plant", "merge_csvs", "per_weight_markdown", "plot_figure6", "plot_figure7",
            "run_closed_loop", "run_file_name", "run_grid", "table3", "table3_markdown", "write_outputs"]

@@ -15,7 +15,7 @@ from typing import Any, Final
 import numpy as np
 
 from controllers.estimation import KalmanConfig
-from controllers.inverse import SEARCHERS
+from controllers.inverse import SEARCHERS, option_names
 from controllers.pid import PIDConfig
 from finsim import gait as gait_mod
 from finsim.checks import check_int, is_number, load_toml
@@ -60,6 +60,9 @@ class ClosedLoopConfig:
     kalman_uses_thrust: bool = True  # feed (thrust - drag) / mass to the filter as input
     initial_gait: tuple[float, float, float, float] = (15.0, 15.0, 1.25, 0.0)  # start gait
     vehicle: SurgeParameters = SurgeParameters()  # point-mass plant only
+    # Searcher options, ((searcher, option, value), ...), e.g. (("mc", "radius_steps_per_n",
+    # 30.0),); TOML: [searcher_options.mc] radius_steps_per_n = 30.0. Default: none.
+    searcher_options: tuple[tuple[str, str, float], ...] = ()
 
     def __post_init__(self):
         check_int(self.seed, "ClosedLoopConfig.seed", 0)
@@ -147,8 +150,33 @@ class ClosedLoopConfig:
                 f"{gait_mod.UPPER[2]:g} Hz); the filter needs a sample every cycle"
             )
         object.__setattr__(self, "initial_gait", tuple(float(v) for v in g[0]))
+        opts = []
+        for item in self.searchers_options_items():
+            if not (isinstance(item, (tuple, list)) and len(item) == 3):
+                raise ValueError(f"ClosedLoopConfig.searcher_options: {item!r} is not a "
+                                 "(searcher, option, value) triple")
+            name, key, value = item
+            if key not in option_names(name):  # raises for an unknown searcher
+                raise ValueError(f"ClosedLoopConfig.searcher_options: {name}: unknown option "
+                                 f"{key!r}; allowed: {', '.join(sorted(option_names(name)))}")
+            if not (is_number(value) and math.isfinite(value)):
+                raise ValueError(f"ClosedLoopConfig.searcher_options: {name}.{key} = {value!r}: "
+                                 "must be a finite number")
+            opts.append((str(name), str(key), float(value)))
+        object.__setattr__(self, "searcher_options", tuple(opts))
         object.__setattr__(self, "searchers", tuple(self.searchers))
         object.__setattr__(self, "weights", tuple(float(w) for w in self.weights))
+
+    def searchers_options_items(self) -> tuple:
+        """``searcher_options`` as a tuple (raises ``ValueError`` if it is not iterable)."""
+        if isinstance(self.searcher_options, (str, bytes)) or not hasattr(self.searcher_options, "__iter__"):
+            raise ValueError(f"ClosedLoopConfig.searcher_options = {self.searcher_options!r}: must be "
+                             "a tuple of (searcher, option, value) triples")
+        return tuple(self.searcher_options)
+
+    def options_for(self, searcher: str) -> dict[str, float]:
+        """The keyword options of ``searcher`` (``make_searcher(searcher, model, **options)``)."""
+        return {k: v for name, k, v in self.searcher_options if name == searcher}
 
     @property
     def steps_per_sample(self) -> int:
@@ -204,6 +232,11 @@ def config_from_dict(data: dict[str, Any], source: str | os.PathLike | None = No
             if unknown:
                 raise ValueError(f"{where}: [{key}] unknown key(s) {unknown}; allowed: {sorted(allowed)}")
             changes[key] = dataclasses.replace(getattr(base, key), **value)
+        elif key == "searcher_options":
+            if not isinstance(value, dict) or not all(isinstance(v, dict) for v in value.values()):
+                raise ValueError(f"{where}: searcher_options must be tables "
+                                 "[searcher_options.NAME] of option = value")
+            changes[key] = tuple((n, k, v) for n, table in value.items() for k, v in table.items())
         elif key in scalar:
             if key in ("searchers", "weights", "initial_gait") and isinstance(value, list):
                 value = tuple(value)

@@ -67,6 +67,7 @@ from controllers.estimation import PositionKalman
 from controllers.pid import PID
 from finsim.checks import is_number
 from finsim.experiment.config import ClosedLoopConfig, known_searchers
+from finsim.experiment.tracking import tracking
 
 CSV_COLUMNS: Final = (
     "cycle", "time_s", "target_m", "position_m", "estimate_m", "thrust_request_n",
@@ -108,6 +109,11 @@ class RunSummary:
     wall_time_s: float  # wall-clock time of the run, s
     physics_steps: int  # physics steps taken
     csv_path: str | None = None
+    # Tracking (finsim.experiment.tracking), over the run's whole targets:
+    final_error_median_m: float = math.nan  # median |target - position| at each target's last cycle, m
+    final_error_p90_m: float = math.nan  # its 90th percentile over targets, m
+    hold_error_median_m: float = math.nan  # median over targets of the last-5-cycle mean error, m
+    stall_fraction: float = math.nan  # share of cycles with |request| >= 0.6 N and |pred| < 0.1 N
 
     @property
     def physics_steps_per_s(self) -> float:
@@ -157,7 +163,7 @@ def iter_closed_loop(config: ClosedLoopConfig, searcher: str, w_t: float, forwar
     if searcher_obj is None:
         from controllers.inverse import make_searcher
 
-        searcher_obj = make_searcher(searcher, forward_model)
+        searcher_obj = make_searcher(searcher, forward_model, **config.options_for(searcher))
     # One untimed warm-up call (its own rng): lazy set-up of a searcher (a thrust map,
     # torch's first call) is not a per-cycle cost and must not count as a search time.
     searcher_obj.search(0.5, np.asarray(config.initial_gait, dtype=float), w_t, w_k,
@@ -226,6 +232,8 @@ def run_closed_loop(config: ClosedLoopConfig, searcher: str, w_t: float,
     t_start = time.perf_counter()
     stats: dict = {}
     lt, lk, ms, hold = [], [], [], []
+    track: dict[str, list[float]] = {k: [] for k in ("target_m", "position_m", "thrust_request_n",
+                                                      "thrust_pred_n")}
     fh = None
     writer = None
     if csv_path is not None:
@@ -246,6 +254,8 @@ def run_closed_loop(config: ClosedLoopConfig, searcher: str, w_t: float,
             ms.append(row["search_ms"])
             if row["cycle"] % config.cycles_per_target >= config.cycles_per_target - 5:
                 hold.append(abs(row["target_m"] - row["position_m"]))
+            for k, v in track.items():
+                v.append(row[k])
             if progress is not None:
                 progress(1)
     finally:
@@ -254,6 +264,10 @@ def run_closed_loop(config: ClosedLoopConfig, searcher: str, w_t: float,
     wall = time.perf_counter() - t_start
     lt_a, lk_a = np.array(lt), np.array(lk)
     w_t = float(w_t)
+    c = config.cycles_per_target
+    whole = (len(lt) // c) * c  # an interrupted run: its whole targets only
+    tr = tracking(*(np.asarray(track[k][:whole]) for k in
+                    ("target_m", "position_m", "thrust_request_n", "thrust_pred_n")), c)
     return RunSummary(
         searcher=searcher, w_t=w_t, plant=config.plant, n_cycles=len(lt),
         thrust_loss_n=float(lt_a.mean()), kinematic_loss=float(lk_a.mean()),
@@ -263,4 +277,6 @@ def run_closed_loop(config: ClosedLoopConfig, searcher: str, w_t: float,
         sim_time_s=float(stats.get("sim_time_s", 0.0)), wall_time_s=wall,
         physics_steps=int(stats.get("physics_steps", 0)),
         csv_path=None if csv_path is None else str(csv_path),
+        final_error_median_m=tr.final_error_median_m, final_error_p90_m=tr.final_error_p90_m,
+        hold_error_median_m=tr.hold_error_median_m, stall_fraction=tr.stall_fraction,
     )

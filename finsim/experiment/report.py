@@ -1,4 +1,8 @@
-"""Table 3 and Figures 5 and 6 of the closed-loop experiment, from its run summaries.
+"""Table 3 and Figures 6 and 7 of the closed-loop experiment, from its run summaries.
+
+Figure numbers are the paper's: Figure 6 is the PID's position and thrust-request
+histories, Figure 7 the thrust and kinematic losses per weight. Table 3 adds finsim's
+tracking metrics (:mod:`finsim.experiment.tracking`) to the paper's losses and times.
 
 Step of the data flow: after the loop; reads :class:`finsim.experiment.loop.RunSummary`
 and the per-run CSVs, writes markdown tables and PNGs.
@@ -16,6 +20,9 @@ import numpy as np
 from finsim.experiment.config import ClosedLoopConfig
 from finsim.experiment.grid import run_file_name
 from finsim.experiment.loop import CSV_COLUMNS, RunSummary
+
+FIGURE6: Final = "fig6_position_thrust.png"
+FIGURE7: Final = "fig7_losses_per_weight.png"
 
 # The paper's Table 3 (Raspberry Pi 4): per searcher, averaged over the three weights.
 PAPER_TABLE3: Final = {
@@ -36,6 +43,9 @@ def table3(summaries: Sequence[RunSummary]) -> dict[str, dict[str, float]]:
             "overall_loss": float(np.mean([r.overall_loss for r in rs])),
             "max_time_s": float(np.max([r.max_search_s for r in rs])),
             "hold_error_m": float(np.mean([r.hold_error_m for r in rs])),
+            "final_error_median_m": float(np.mean([r.final_error_median_m for r in rs])),
+            "hold_error_median_m": float(np.mean([r.hold_error_median_m for r in rs])),
+            "stall_fraction": float(np.max([r.stall_fraction for r in rs])),
         }
     return out
 
@@ -48,7 +58,9 @@ def table3_markdown(summaries: Sequence[RunSummary]) -> str:
             ("Kinematic loss", "kinematic_loss", "{:.3f}"),
             ("Overall loss", "overall_loss", "{:.3f}"),
             ("Maximum time (s)", "max_time_s", "{:.4f}"),
-            ("Hold error (m)", "hold_error_m", "{:.3f}")]
+            ("Final-cycle error, median (m)", "final_error_median_m", "{:.3f}"),
+            ("Hold error, last 5 cycles, median (m)", "hold_error_median_m", "{:.3f}"),
+            ("Stalled cycles, worst weight", "stall_fraction", "{:.1%}")]
     lines = ["| | " + " | ".join(n.upper() for n in names) + " |",
              "|---|" + "---|" * len(names)]
     for label, key, fmt in rows:
@@ -64,14 +76,17 @@ def table3_markdown(summaries: Sequence[RunSummary]) -> str:
 
 
 def per_weight_markdown(summaries: Sequence[RunSummary]) -> str:
-    """One row per run: losses, times, hold error, physics throughput."""
-    lines = ["| searcher | w_t | thrust loss (N) | kinematic loss | overall loss | median time (ms) "
-             "| max time (ms) | hold error (m) | physics steps/s | real-time factor |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+    """One row per run: losses, tracking, stalls, times, physics throughput."""
+    lines = ["| searcher | w_t | thrust loss (N) | kinematic loss | overall loss | final error "
+             "median / p90 (m) | hold error median (m) | stalled cycles | median time (ms) "
+             "| max time (ms) | real-time factor |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in summaries:
         lines.append(f"| {r.searcher} | {r.w_t:g} | {r.thrust_loss_n:.3f} | {r.kinematic_loss:.3f} | "
-                     f"{r.overall_loss:.3f} | {1e3 * r.median_search_s:.2f} | {1e3 * r.max_search_s:.2f} | "
-                     f"{r.hold_error_m:.3f} | {r.physics_steps_per_s:,.0f} | {r.real_time_factor:.1f} |")
+                     f"{r.overall_loss:.3f} | {r.final_error_median_m:.3f} / {r.final_error_p90_m:.3f} | "
+                     f"{r.hold_error_median_m:.3f} | {r.stall_fraction:.1%} | "
+                     f"{1e3 * r.median_search_s:.2f} | {1e3 * r.max_search_s:.2f} | "
+                     f"{r.real_time_factor:.1f} |")
     return "\n".join(lines)
 
 
@@ -86,9 +101,9 @@ def _read_csv(path: Path) -> dict[str, np.ndarray]:
     return cols
 
 
-def plot_figure5(csv_path: Path, png_path: Path, n_targets_shown: int = 6,
+def plot_figure6(csv_path: Path, png_path: Path, n_targets_shown: int = 6,
                  cycles_per_target: int = 15) -> None:
-    """Position and target (left), thrust request and applied thrust (right) over time."""
+    """Paper Figure 6: position and target (left), thrust request and applied thrust (right)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -110,14 +125,14 @@ def plot_figure5(csv_path: Path, png_path: Path, n_targets_shown: int = 6,
     b.set_ylabel("thrust (N)")
     b.legend(fontsize=8)
     title = f"{d['searcher'][0]}, w_t = {d['w_t'][0]:g}, plant {d['plant'][0]}"
-    fig.suptitle(f"Closed loop (paper Fig. 5): {title}", fontsize=10)
+    fig.suptitle(f"Closed loop (paper Fig. 6): {title}", fontsize=10)
     fig.tight_layout()
     fig.savefig(png_path, dpi=110)
     plt.close(fig)
 
 
-def plot_figure6(summaries: Sequence[RunSummary], png_path: Path) -> None:
-    """Thrust loss (left) and kinematic loss (right) per weight for each searcher."""
+def plot_figure7(summaries: Sequence[RunSummary], png_path: Path) -> None:
+    """Paper Figure 7: thrust loss (left) and kinematic loss (right) per weight and searcher."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -134,7 +149,7 @@ def plot_figure6(summaries: Sequence[RunSummary], png_path: Path) -> None:
     b.set_xlabel("thrust weight w_t")
     b.set_ylabel("mean kinematic loss")
     a.legend(fontsize=8)
-    fig.suptitle("Inverse models on the closed-loop requests (paper Fig. 6)", fontsize=10)
+    fig.suptitle("Inverse models on the closed-loop requests (paper Fig. 7)", fontsize=10)
     fig.tight_layout()
     fig.savefig(png_path, dpi=110)
     plt.close(fig)
@@ -142,21 +157,21 @@ def plot_figure6(summaries: Sequence[RunSummary], png_path: Path) -> None:
 
 def write_outputs(config: ClosedLoopConfig, summaries: Sequence[RunSummary], out_dir: Path,
                   sample: tuple[str, float] | None = None) -> str:
-    """Figures 5 and 6 and ``closed_loop_summary.md``; returns the markdown."""
+    """Figures 6 and 7 and ``closed_loop_summary.md``; returns the markdown."""
     out_dir = Path(out_dir)
     if sample is None:
         s = "gps" if "gps" in config.searchers else config.searchers[0]
         w = 0.95 if 0.95 in config.weights else config.weights[0]
         sample = (s, w)
-    plot_figure5(out_dir / run_file_name(*sample), out_dir / "closed_loop_fig5.png",
+    plot_figure6(out_dir / run_file_name(*sample), out_dir / FIGURE6,
                  cycles_per_target=config.cycles_per_target)
-    plot_figure6(summaries, out_dir / "closed_loop_fig6.png")
+    plot_figure7(summaries, out_dir / FIGURE7)
     steps = sum(r.physics_steps for r in summaries)
     wall = sum(r.wall_time_s for r in summaries)
     sim = sum(r.sim_time_s for r in summaries)
     md = "\n".join([
         f"## Closed loop ({config.n_targets} targets x {config.cycles_per_target} cycles, "
-        f"plant {config.plant}, seed {config.seed})",
+        f"plant {config.plant}, seed {config.seed}, targets {config.target_mode})",
         "",
         "Table 3 (finsim, paper in parentheses; the paper's times are on a Raspberry Pi 4):",
         "",
@@ -170,8 +185,8 @@ def write_outputs(config: ClosedLoopConfig, summaries: Sequence[RunSummary], out
         f"{steps / wall:,.0f} physics steps/s, real-time factor {sim / wall:.1f} "
         "(simulated s per wall s, searcher time included).",
         "",
-        "Figures: closed_loop_fig5.png (position, thrust request), closed_loop_fig6.png "
-        "(losses per weight).",
+        f"Figures: {FIGURE6} (paper Figure 6: position, thrust request), {FIGURE7} "
+        "(paper Figure 7: losses per weight).",
         "",
     ])
     (out_dir / "closed_loop_summary.md").write_text(md)

@@ -1,7 +1,7 @@
 """The inverse-model benchmark on the paper's synthetic thrust requests (``finsim synthetic``).
 
 Step of the data flow: thrust request -> **inverse model** -> next gait (open loop; no
-vehicle). Reproduces the paper's Figure 3 (Inverse Model Performance, synthetic data).
+vehicle). Reproduces the paper's Figure 5 (inverse-model performance on synthetic data).
 
 Requests (paper: 10 sets of 100 requests in 0.2..1.2 N, adjacent differences in
 ``[0, dT_max]``, ``dT_max = 0.1 .. 1.0`` N). The paper does not say how the steps are
@@ -22,7 +22,7 @@ for reasons unrelated to the request sequence).
 Weights: ``w_t`` in {0.9, 0.95, 1.0}, ``w_k = 1 - w_t``, ``w_e = 0`` (paper).
 
 Outputs in ``--out``: ``synthetic.csv`` (one row per request, appended and flushed as
-it goes), ``synthetic.png`` (thrust loss and kinematic loss against ``dT_max``, a colour
+it goes), ``fig5_synthetic.png`` (thrust loss and kinematic loss against ``dT_max``, a colour
 per searcher and a line style per weight: dotted 0.9, dashed 0.95, solid 1.0, as in the
 paper), ``summary.csv``; the summary table is printed. ``--config`` takes a TOML file of
 defaults for the flags (:mod:`finsim.cli.config`), e.g. ``searchers = ["mc", "gps"]``.
@@ -125,7 +125,7 @@ def format_summary(summary: list[dict]) -> str:
 
 
 def plot(rows: list[dict], path: Path) -> None:
-    """The Figure-3 PNG: mean thrust loss and kinematic loss per data set against dT_max."""
+    """The Figure-5 PNG (paper numbering): thrust and kinematic loss per data set vs dT_max."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -152,7 +152,7 @@ def plot(rows: list[dict], path: Path) -> None:
         ax.grid(alpha=0.3)
     axes[0].set_yscale("symlog", linthresh=1e-3)
     axes[1].legend(fontsize=6, ncol=2, loc="upper left")
-    fig.suptitle("Inverse models on synthetic requests (dotted 0.9, dashed 0.95, solid 1.0)")
+    fig.suptitle("Inverse models on synthetic requests (paper Fig. 5) (dotted 0.9, dashed 0.95, solid 1.0)")
     fig.tight_layout()
     fig.savefig(path, dpi=130)
     plt.close(fig)
@@ -161,7 +161,7 @@ def plot(rows: list[dict], path: Path) -> None:
 def run_synthetic(model, names: Sequence[str], weights: Sequence[float], seed: int, n_requests: int,
                   out: str | Path, show_progress: bool = True) -> tuple[list[dict], list[dict]]:
     """Every searcher in ``names`` x weight on the 10 data sets; writes ``synthetic.csv``
-    (appended and flushed per data set), ``summary.csv`` and ``synthetic.png`` to ``out``.
+    (appended and flushed per data set), ``summary.csv`` and ``fig5_synthetic.png`` to ``out``.
 
     Args:
       model: the searchers' forward model (``mean_thrust_n(gaits) -> (n,)``).
@@ -215,5 +215,5 @@ def run_synthetic(model, names: Sequence[str], weights: Sequence[float], seed: i
         w = csv.DictWriter(fh, fieldnames=list(summary[0]))
         w.writeheader()
         w.writerows(summary)
-    plot(rows, out / "synthetic.png")
+    plot(rows, out / "fig5_synthetic.png")
     return rows, summary

@@ -120,11 +120,27 @@ def format_table(result: dict) -> str:
     return "\n".join(lines)
 
 
+SMOOTH_SAMPLES = 5  # width of the smoothed overlay of Figure 4, samples of 50 per cycle
+
+
+def smooth_cyclic(x, width: int) -> np.ndarray:
+    """Circular moving average of a periodic history ``(m,)`` over ``width`` samples (odd)."""
+    x = np.asarray(x, dtype=float)
+    half = width // 2
+    padded = np.concatenate([x[-half:], x, x[:half]]) if half else x
+    return np.convolve(padded, np.ones(width) / width, mode="valid")
+
+
 def plot_histories(tank, model, path, n_show: int = 4) -> Path:
-    """Figure-4-like PNG: holdout-LSTM against tank thrust histories of held-out gaits.
+    """The paper's Figure 4: holdout-LSTM against tank thrust histories of held-out gaits.
 
     Left: unseen stroke and pitch amplitude (25 deg); right: unseen flap frequency
-    (1.25 Hz) and offset (0). Tank: cycle mean (line) and the range over cycles (band).
+    (1.25 Hz) and offset (0). Tank: cycle mean (thin line), the range over cycles (band)
+    and a smoothed mean (thick line: circular moving average over ``SMOOTH_SAMPLES`` of
+    the 50 samples, a tenth of a cycle). The sample-to-sample spikes are physical: the
+    servos stop and start at each of the 16 set points per cycle, and the added mass of
+    the fin turns each start into a force pulse, which the load cell's 15 Hz filter
+    rounds but does not remove; the LSTM learns them.
     """
     import matplotlib
 
@@ -145,14 +161,21 @@ def plot_histories(tank, model, path, n_show: int = 4) -> Path:
             color = f"C{k}"
             th = np.asarray(tank.thrust_n[i])  # (cycles, 50)
             ax.fill_between(phase, th.min(0), th.max(0), color=color, alpha=0.2, lw=0)
-            ax.plot(phase, th.mean(0), color=color, lw=1.5,
+            mean = th.mean(0)
+            ax.plot(phase, mean, color=color, lw=0.8, alpha=0.8,
                     label=f"tank {tuple(float(v) for v in g[i])}")
+            ax.plot(phase, smooth_cyclic(mean, SMOOTH_SAMPLES), color=color, lw=2.4, alpha=0.6,
+                    label="tank, smoothed")
             ax.plot(phase, model.thrust_history_n(g[i:i + 1])[0], color=color, lw=1.5, ls="--", label="LSTM")
         ax.set_title(title, fontsize=9)
         ax.set_xlabel("cycle phase")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
     axes[0].set_ylabel("thrust (N)")
+    fig.suptitle("LSTM thrust histories of held-out gaits (paper Fig. 4). Spikes: the servos stop "
+                 "and start at 16 set points per cycle;\nthe fin's added mass turns each start into "
+                 "a force pulse, seen through the load cell (thick: smoothed over 1/10 cycle)",
+                 fontsize=8)
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
