@@ -168,6 +168,12 @@ def test_local_sweep_in_process_known_answer(tmp_path, fake_module):
     assert "kp (N/m)" in text and (tmp_path / "out" / "summary.csv").exists()
     sweep.plot_heatmap(rows, "kp", "kd", tmp_path / "out" / "heatmap.png")
     assert (tmp_path / "out" / "heatmap.png").stat().st_size > 1000
+    # another metric on the same axes: 10 x the loss gives 10 x the grid
+    scaled = [{**r, "hold_error_m": 10 * r["overall_loss"]} for r in rows]
+    _, _, grid10, _ = sweep.heatmap_grid(scaled, "kp", "kd", metric="hold_error_m")
+    np.testing.assert_allclose(grid10, 10 * want)
+    with pytest.raises(ValueError, match="metric 'nope'"):
+        sweep.heatmap_grid(rows, "kp", "kd", metric="nope")
 
 
 def test_local_processes_match_in_process(tmp_path, fake_module):

@@ -53,7 +53,7 @@ def run(args: argparse.Namespace) -> int:
     table = summarise(rows)
     if table:
         print(write_summary(table, out))
-        plot_heatmap(rows, config.plot_x, config.plot_y, out / HEATMAP_PNG)
+        plot_heatmap(rows, config.plot_x, config.plot_y, out / HEATMAP_PNG, metric=config.plot_metric)
     print(f"{len(rows)} run(s) in {out / RESULTS_FILE}" + (f", {n_err} failed" if n_err else "")
           + (f"; heatmap {out / HEATMAP_PNG}" if table else ""))
     return 1 if n_err == len(rows) and rows else 0

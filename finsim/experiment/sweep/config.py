@@ -43,6 +43,7 @@ class SweepConfig:
     plot_x: str  # heatmap x axis, one of GAINS or "w_t"
     plot_y: str  # heatmap y axis
     source: str  # the config file (for messages)
+    plot_metric: str = LOSS_KEY  # the metric the heatmap shows (a key of the run's metrics)
 
 
 def _float_list(table, key, name, source, minimum=None, maximum=None) -> list[float]:
@@ -131,13 +132,14 @@ def parse_config(config: Mapping[str, Any], source: str = "config") -> SweepConf
         points = list(unique.values())
 
     plot = checks.get_table(config, "plot", source)
-    checks.check_keys(plot, ("x", "y"), "plot", source)
+    checks.check_keys(plot, ("x", "y", "metric"), "plot", source)
     x = checks.get_str(plot, "x", "plot", default="kp", source=source, choices=GAINS + ("w_t",))
     y = checks.get_str(plot, "y", "plot", default="kd", source=source, choices=GAINS + ("w_t",))
     if x == y:
         raise ValueError(f"{source!r} [plot]: x = y = {x!r}: the heatmap needs two axes")
+    metric = checks.get_str(plot, "metric", "plot", default=LOSS_KEY, source=source)
     return SweepConfig(points=tuple(points), run_function=function, plot_x=x, plot_y=y,
-                       source=str(source))
+                       source=str(source), plot_metric=metric)
 
 
 def load_config(path: str | os.PathLike) -> SweepConfig:

@@ -72,20 +72,20 @@ def write_summary(table: Sequence[Mapping[str, Any]], out: Path, n_best: int = 1
 
 
 def heatmap_grid(rows: Sequence[Mapping[str, Any]], x: str, y: str, max_levels: int = 12,
-                 n_bins: int = 8) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
-    """Mean overall loss over ``x`` and ``y``, averaged over every other parameter.
+                 n_bins: int = 8, metric: str = LOSS_KEY) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
+    """Mean ``metric`` (default the overall loss) over ``x`` and ``y``, averaged over the rest.
 
     Returns ``(x_values, y_values, loss, binned)``: ``loss`` has shape
     ``(len(y_values), len(x_values))`` with NaN where no run landed. An axis with at
     most ``max_levels`` distinct values is used as is; otherwise (random search) it is
     cut into ``n_bins`` equal bins and ``*_values`` are the bin centres.
     """
-    ok = [r for r in rows if r.get("status") == "ok" and r.get(LOSS_KEY) is not None]
+    ok = [r for r in rows if r.get("status") == "ok" and r.get(metric) is not None]
     if not ok:
-        raise ValueError("no successful runs to plot")
+        raise ValueError(f"no successful runs with metric {metric!r} to plot")
     xs = np.array([float(r[x]) for r in ok])
     ys = np.array([float(r[y]) for r in ok])
-    loss = np.array([float(r[LOSS_KEY]) for r in ok])
+    loss = np.array([float(r[metric]) for r in ok])
     binned = False
 
     def axis(v):
@@ -109,14 +109,14 @@ def heatmap_grid(rows: Sequence[Mapping[str, Any]], x: str, y: str, max_levels: 
     return xv, yv, grid, binned
 
 
-def plot_heatmap(rows, x: str, y: str, path: Path) -> None:
+def plot_heatmap(rows, x: str, y: str, path: Path, metric: str = LOSS_KEY) -> None:
     """Save the heatmap of :func:`heatmap_grid` as a PNG, each cell labelled."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    xv, yv, grid, binned = heatmap_grid(rows, x, y)
+    xv, yv, grid, binned = heatmap_grid(rows, x, y, metric=metric)
     fig, ax = plt.subplots(figsize=(1.0 + 0.8 * max(len(xv), 3), 1.0 + 0.6 * max(len(yv), 3)),
                            constrained_layout=True)
     im = ax.imshow(grid, origin="lower", cmap="viridis_r", aspect="auto")
@@ -132,7 +132,7 @@ def plot_heatmap(rows, x: str, y: str, path: Path) -> None:
             if np.isfinite(grid[i, j]):
                 ax.text(j, i, f"{grid[i, j]:.3g}", ha="center", va="center", fontsize=8,
                         color="white" if grid[i, j] > mid else "black")
-    fig.colorbar(im, ax=ax, label=f"mean {LOSS_KEY}")
-    ax.set_title(f"{LOSS_KEY} over {x} x {y}\n(mean over the other parameters)", fontsize=9)
+    fig.colorbar(im, ax=ax, label=f"mean {metric}")
+    ax.set_title(f"{metric} over {x} x {y}\n(mean over the other parameters)", fontsize=9)
     fig.savefig(path, dpi=110)
     plt.close(fig)
