@@ -16,14 +16,15 @@ def test_known_errors_give_the_known_medians_and_stalls():
                     [0.7, 0.0, 0.0, 0.0, 0.0, 0.6]]).ravel()
     req = np.zeros(18)
     pred = np.zeros(18)
-    req[[0, 1, 2]] = [1.2, -0.6, 0.59]   # two large requests ...
-    pred[[0, 1, 2]] = [0.05, -0.5, 0.0]  # ... one answered by < 0.1 N: one stall
+    req[[0, 1, 2, 3]] = [1.2, -0.6, 0.59, -0.8]   # three large requests ...
+    pred[[0, 1, 2, 3]] = [0.05, -0.5, 0.0, 0.3]  # ... one stall, one of the wrong sign
     t = tracking(target, target - err, req, pred, 6)
     assert t.final_error_median_m == pytest.approx(0.2)
     assert t.final_error_p90_m == pytest.approx(np.percentile([0.1, 0.2, 0.6], 90))
     hold = [np.mean([0.5, 0.4, 0.3, 0.2, 0.1]), np.mean([0.6, 0.5, 0.4, 0.3, 0.2]), 0.12]
     assert t.hold_error_median_m == pytest.approx(np.median(hold))
     assert t.stall_fraction == pytest.approx(1 / 18)
+    assert t.unanswered_fraction == pytest.approx(2 / 18)
 
 
 def test_bad_shapes_are_named():

@@ -114,6 +114,7 @@ class RunSummary:
     final_error_p90_m: float = math.nan  # its 90th percentile over targets, m
     hold_error_median_m: float = math.nan  # median over targets of the last-5-cycle mean error, m
     stall_fraction: float = math.nan  # share of cycles with |request| >= 0.6 N and |pred| < 0.1 N
+    unanswered_fraction: float = math.nan  # ... and sign(request) pred < 0.1 N (stall or wrong sign)
 
     @property
     def physics_steps_per_s(self) -> float:
@@ -279,4 +280,5 @@ def run_closed_loop(config: ClosedLoopConfig, searcher: str, w_t: float,
         csv_path=None if csv_path is None else str(csv_path),
         final_error_median_m=tr.final_error_median_m, final_error_p90_m=tr.final_error_p90_m,
         hold_error_median_m=tr.hold_error_median_m, stall_fraction=tr.stall_fraction,
+        unanswered_fraction=tr.unanswered_fraction,
     )

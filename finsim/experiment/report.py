@@ -46,6 +46,7 @@ def table3(summaries: Sequence[RunSummary]) -> dict[str, dict[str, float]]:
             "final_error_median_m": float(np.mean([r.final_error_median_m for r in rs])),
             "hold_error_median_m": float(np.mean([r.hold_error_median_m for r in rs])),
             "stall_fraction": float(np.max([r.stall_fraction for r in rs])),
+            "unanswered_fraction": float(np.max([r.unanswered_fraction for r in rs])),
         }
     return out
 
@@ -60,7 +61,8 @@ def table3_markdown(summaries: Sequence[RunSummary]) -> str:
             ("Maximum time (s)", "max_time_s", "{:.4f}"),
             ("Final-cycle error, median (m)", "final_error_median_m", "{:.3f}"),
             ("Hold error, last 5 cycles, median (m)", "hold_error_median_m", "{:.3f}"),
-            ("Stalled cycles, worst weight", "stall_fraction", "{:.1%}")]
+            ("Stalled cycles, worst weight", "stall_fraction", "{:.1%}"),
+            ("Unanswered large requests, worst weight", "unanswered_fraction", "{:.1%}")]
     lines = ["| | " + " | ".join(n.upper() for n in names) + " |",
              "|---|" + "---|" * len(names)]
     for label, key, fmt in rows:
@@ -78,13 +80,13 @@ def table3_markdown(summaries: Sequence[RunSummary]) -> str:
 def per_weight_markdown(summaries: Sequence[RunSummary]) -> str:
     """One row per run: losses, tracking, stalls, times, physics throughput."""
     lines = ["| searcher | w_t | thrust loss (N) | kinematic loss | overall loss | final error "
-             "median / p90 (m) | hold error median (m) | stalled cycles | median time (ms) "
+             "median / p90 (m) | hold error median (m) | stalled / unanswered cycles | median time (ms) "
              "| max time (ms) | real-time factor |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in summaries:
         lines.append(f"| {r.searcher} | {r.w_t:g} | {r.thrust_loss_n:.3f} | {r.kinematic_loss:.3f} | "
                      f"{r.overall_loss:.3f} | {r.final_error_median_m:.3f} / {r.final_error_p90_m:.3f} | "
-                     f"{r.hold_error_median_m:.3f} | {r.stall_fraction:.1%} | "
+                     f"{r.hold_error_median_m:.3f} | {r.stall_fraction:.1%} / {r.unanswered_fraction:.1%} | "
                      f"{1e3 * r.median_search_s:.2f} | {1e3 * r.max_search_s:.2f} | "
                      f"{r.real_time_factor:.1f} |")
     return "\n".join(lines)

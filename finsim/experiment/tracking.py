@@ -10,7 +10,10 @@ Definitions (finsim's; the paper reports losses, not tracking errors):
   cycles (all of them when there are fewer), m;
 * **stall**: a cycle whose request is large, ``|T_request| >= 0.6 N``, answered by a
   gait whose predicted thrust is small, ``|T_pred| < 0.1 N`` (a searcher that does not
-  leave a weak gait); the stall fraction is the share of all cycles that stall.
+  leave a weak gait); the stall fraction is the share of all cycles that stall;
+* **unanswered**: a large request answered by less than 0.1 N *in its direction*
+  (``sign(T_request) T_pred < 0.1 N``): the stalls plus the answers of the wrong sign (a
+  searcher that keeps a forward gait while the PID asks to brake).
 
 The report quotes the median and the 90th percentile over targets.
 """
@@ -37,6 +40,7 @@ class Tracking:
     hold_error_median_m: float
     hold_error_p90_m: float
     stall_fraction: float
+    unanswered_fraction: float
 
 
 def tracking(target_m, position_m, thrust_request_n, thrust_pred_n,
@@ -58,15 +62,18 @@ def tracking(target_m, position_m, thrust_request_n, thrust_pred_n,
         raise ValueError(f"tracking: {n} cycles are not a whole number of targets of {c} cycles")
     if n == 0:
         nan = math.nan
-        return Tracking(nan, nan, nan, nan, nan)
+        return Tracking(nan, nan, nan, nan, nan, nan)
     err = np.abs(cols[0] - cols[1]).reshape(-1, c)  # (targets, cycles)
     final = err[:, -1]
     hold = err[:, -min(HOLD_CYCLES, c):].mean(axis=1)
-    stall = (np.abs(cols[2]) >= STALL_REQUEST_N) & (np.abs(cols[3]) < STALL_THRUST_N)
+    big = np.abs(cols[2]) >= STALL_REQUEST_N
+    stall = big & (np.abs(cols[3]) < STALL_THRUST_N)
+    unanswered = big & (np.sign(cols[2]) * cols[3] < STALL_THRUST_N)
     return Tracking(
         final_error_median_m=float(np.median(final)),
         final_error_p90_m=float(np.percentile(final, 90)),
         hold_error_median_m=float(np.median(hold)),
         hold_error_p90_m=float(np.percentile(hold, 90)),
         stall_fraction=float(np.mean(stall)),
+        unanswered_fraction=float(np.mean(unanswered)),
     )

@@ -111,7 +111,8 @@ def closed_loop_point(point: dict[str, Any]) -> dict[str, Any]:
     s = run_closed_loop(config, point["searcher"], float(point["w_t"]), forward_model=model)
     keys = ("overall_loss", "thrust_loss_n", "kinematic_loss", "hold_error_m", "max_search_s",
             "median_search_s", "sim_time_s", "physics_steps", "wall_time_s",
-            "final_error_median_m", "final_error_p90_m", "hold_error_median_m", "stall_fraction")
+            "final_error_median_m", "final_error_p90_m", "hold_error_median_m", "stall_fraction",
+            "unanswered_fraction")
     return {k: getattr(s, k) for k in keys}
 
 
