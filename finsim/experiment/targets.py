@@ -17,11 +17,14 @@ Two readings are offered (``ClosedLoopConfig.target_mode``):
 Why the walk's default bound of 1 m (``docs/results.md`` has the arithmetic in full):
 the MuJoCo vehicle's effective surge mass is m = 7.73 kg (hull, fins, added mass) and
 its drag ``0.05 v + 1.767 v|v|`` N; at the paper's thrust limit F = 1.2 N the terminal
-speed is 0.81 m/s, reached after about 2 m. A rest-to-rest move of d metres at
-+-F takes at least ``2 sqrt(d m / F)`` = 5.1 s for d = 1 m (drag only shortens the
-braking), while 15 cycles last 7.5 s at 2 Hz and 10 s at 1.5 Hz: a 1 m step can be
-finished and held within a target's 15 cycles; a 3.3 m jump (10.2 s) cannot. The
-lower bound of 0.25 m keeps every target a real start and stop.
+speed is 0.81 m/s. A rest-to-rest move of d metres at +-F (full thrust, then full
+reverse thrust) takes at least 5.1 s for d = 1 m and 7.2 s for d = 2 m (numerically,
+with the drag; ``2 sqrt(d m / F)`` without it, the same to 1 %). 15 cycles last 7.5 s
+at 2 Hz and 10 s at 1.5 Hz (the frequencies of the strong gaits), and a PID that
+requests one thrust per cycle needs some of that to settle: a 1 m step can be finished
+and held within a target's 15 cycles, a 2 m step only just, and the 3.3 m mean jump of
+independent targets cannot. The lower bound of 0.25 m keeps every target a real start
+and stop (2.5 s at the limit).
 """
 
 from __future__ import annotations
