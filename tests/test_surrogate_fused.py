@@ -14,12 +14,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import torch
 
 from finsim import gait as gait_mod
-from finsim.surrogate import data as data_mod
 from finsim.surrogate import fused, infer
-from finsim.surrogate.models import LSTMThrust
+from test_surrogate_infer import untrained_model
 
 needs_kernel = pytest.mark.skipif(not fused.available(), reason="fused LSTM kernel not built "
                                   "(finsim/surrogate/_fused_lstm.c needs a C compiler at install)")
@@ -33,13 +31,8 @@ def _in_domain(n, rng):
 
 @pytest.fixture(scope="module")
 def untrained():
-    """An untrained LSTM (seeded) with non-trivial z-scores, as in test_surrogate_infer."""
-    with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(3)
-        module = LSTMThrust()
-    z = data_mod.ZScore(np.array([27.0, 27.0, 1.4, 0.03, 0.5, -0.2]), np.array([18.0, 18.0, 0.4, 0.07, 25.0, 20.0]),
-                        0.35, 0.6)
-    return infer.LSTMForwardModel(module, z, backend="torch")
+    """An untrained LSTM (seeded) with non-trivial z-scores: test_surrogate_infer's model."""
+    return untrained_model()
 
 
 @pytest.fixture(scope="module")

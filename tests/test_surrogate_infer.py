@@ -18,8 +18,7 @@ def _random_gaits(n, rng):
     return rng.uniform(gait_mod.LOWER, gait_mod.UPPER, size=(n, 4))
 
 
-@pytest.fixture(scope="module")
-def model():
+def untrained_model():
     """An untrained LSTM (seeded) with non-trivial z-scores: parity does not need training."""
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(3)
@@ -27,6 +26,11 @@ def model():
     z = data_mod.ZScore(np.array([27.0, 27.0, 1.4, 0.03, 0.5, -0.2]), np.array([18.0, 18.0, 0.4, 0.07, 25.0, 20.0]),
                         0.35, 0.6)
     return infer.LSTMForwardModel(module, z, backend="torch")
+
+
+@pytest.fixture(scope="module")
+def model():
+    return untrained_model()
 
 
 def test_motor_angles_equal_the_motor_model():

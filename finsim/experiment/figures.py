@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from finsim import motor as motor_mod
+from finsim.plotting import save_png
 
 FIGURE3_GAITS = ((40.0, 30.0, 1.0, 0.0625), (44.5, 29.5, 1.75, 0.0625))  # (s, p, ff, o)
 
@@ -58,9 +59,4 @@ def plot_figure3(path: str | Path, gaits=FIGURE3_GAITS, n_cycles: int = 2) -> Pa
     axes[0].legend(fontsize=7, loc="lower left")
     fig.suptitle("Sample stroke and pitch time histories (paper Fig. 3): 16 set points per "
                  "cycle, rate-limited servos", fontsize=9)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_png(fig, path)

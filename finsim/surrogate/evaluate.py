@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from finsim import gait as gait_mod
+from finsim.plotting import save_png
 from finsim.surrogate import DEFAULT_DNN, DEFAULT_LSTM, HOLDOUT_DNN, HOLDOUT_LSTM, load
 from finsim.surrogate import checkpoint as ckpt_mod
 from finsim.surrogate import data as data_mod
@@ -176,12 +177,7 @@ def plot_histories(tank, model, path, n_show: int = 4) -> Path:
                  "and start at 16 set points per cycle;\nthe fin's added mass turns each start into "
                  "a force pulse, seen through the load cell (thick: smoothed over 1/10 cycle)",
                  fontsize=8)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_png(fig, path)
 
 
 def write_markdown(table: str, path) -> Path:
