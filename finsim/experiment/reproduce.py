@@ -40,7 +40,8 @@ import numpy as np
 from finsim.experiment import latency as latency_mod
 from finsim.experiment.config import ClosedLoopConfig
 from finsim.experiment.grid import run_file_name, run_grid
-from finsim.experiment.report import PAPER_TABLE3, table3, table3_markdown, write_outputs
+from finsim.experiment.report import PAPER_TABLE3, table3, write_outputs
+from finsim.progress import progress
 
 MC_RADIUS_FACTORS = (1.0 / 3.0, 3.0)  # step 6: MC radius x these, beside the default
 
@@ -252,15 +253,17 @@ def reproduce(config: ClosedLoopConfig, out: str | os.PathLike, workers: int, n_
     _stage(log, k, n_stages, "latency: recorded requests replayed per searcher, alone, one thread")
     t0 = time.perf_counter()
     lat_rows = []
+    recorded = {(name, w): latency_mod.read_requests(out / "closed_loop" / run_file_name(name, w),
+                                                     config.initial_gait)
+                for name in config.searchers for w in config.weights}
+    bar = progress(total=sum(len(v[0]) for v in recorded.values()), desc="latency", unit="call")
     for name in config.searchers:
         searcher = _make_searcher(name, model, config.options_for(name))
-        times = []
-        for w in config.weights:
-            req, cur, wt = latency_mod.read_requests(out / "closed_loop" / run_file_name(name, w),
-                                                     config.initial_gait)
-            times.append(latency_mod.replay(searcher, req, cur, wt,
-                                            np.random.default_rng(config.seed)))
+        times = [latency_mod.replay(searcher, *recorded[(name, w)], np.random.default_rng(config.seed),
+                                    progress=bar.update)
+                 for w in config.weights]
         lat_rows.append(latency_mod.summarise(name, np.concatenate(times)))
+    bar.close()
     timings["latency replay"] = time.perf_counter() - t0
     paper_max = {n: v["max_time_s"] for n, v in PAPER_TABLE3.items()}
     sections.append("## Search latency (worst case, one process alone, one thread)\n\n"
