@@ -129,3 +129,15 @@ def test_every_searcher_reverses_in_the_closed_loop_on_both_plants(plant, name):
     assert (req <= -0.6).sum() >= 5 and (req >= 0.6).sum() >= 5
     np.testing.assert_array_equal(np.sign(pred[big]), np.sign(req[big]))
     assert pred.min() < -1.0
+
+
+def test_free_turn_pricing_measures_l_k_from_the_flipped_command():
+    # The paper's symmetry read literally: the exact mirror costs nothing in L_k.
+    obj = Objective(SurfaceModel(), -true_thrust(FULL), FULL, 0.95, 0.05, reversal="free-turn")
+    flip = gait_mod.to_normalised(gait_mod.to_motor(gait_mod.mirror(FULL)))
+    _, _, lt, lk, _ = obj.terms(flip)
+    assert lk[0] == 0.0 and lt[0] == pytest.approx(0.0, abs=1e-12)
+    r = make_searcher("gps", SurfaceModel(), reversal="free-turn").search(-1.2, FULL, 0.95, 0.05)
+    assert r.thrust_n < -1.1 and r.kinematic_loss < 3.0
+    with pytest.raises(ValueError, match="reversal = 'free'"):
+        make_searcher("gps", SurfaceModel(), reversal="free")

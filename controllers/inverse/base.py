@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 
-from controllers.inverse.loss import Objective, SearchResult
+from controllers.inverse.loss import REVERSAL_PRICINGS, Objective, SearchResult
 from finsim import gait as gait_mod
 
 
@@ -48,12 +48,14 @@ class Searcher:
       power_scale_w: power scale of the efficiency loss at zero flow, W, > 0 (default 1).
       seed: seed of the generator used when ``search`` gets ``rng=None`` (default 0), so
         repeated calls with the same inputs give the same answer.
+      reversal: ``"motor"`` (default) or ``"free-turn"``: how a change of thrust sign is
+        priced (:class:`controllers.inverse.loss.Objective`).
     """
 
     name = "base"
 
     def __init__(self, forward_model, max_evals: int = 400, flow_speed_m_s: float = 0.0,
-                 power_scale_w: float = 1.0, seed: int = 0):
+                 power_scale_w: float = 1.0, seed: int = 0, reversal: str = "motor"):
         if not callable(getattr(forward_model, "mean_thrust_n", None)):
             raise ValueError(
                 f"forward_model: {type(forward_model).__name__} has no mean_thrust_n(gaits)"
@@ -63,12 +65,15 @@ class Searcher:
         self.flow_speed_m_s = check_positive("flow_speed_m_s", flow_speed_m_s, allow_zero=True)
         self.power_scale_w = check_positive("power_scale_w", power_scale_w)
         self.seed = check_positive("seed", seed, integer=True, allow_zero=True)
+        if reversal not in REVERSAL_PRICINGS:
+            raise ValueError(f"reversal = {reversal!r}: unknown; choose from {list(REVERSAL_PRICINGS)}")
+        self.reversal = reversal
 
     def objective(self, target_thrust_n, current_gait, w_t, w_k, w_e=0.0) -> Objective:
         """The validated :class:`Objective` of one request (raises ``ValueError``)."""
         return Objective(self.forward_model, target_thrust_n, current_gait, w_t, w_k, w_e,
                          flow_speed_m_s=self.flow_speed_m_s, power_scale_w=self.power_scale_w,
-                         max_evals=self.max_evals)
+                         max_evals=self.max_evals, reversal=self.reversal)
 
     def search(self, target_thrust_n, current_gait, w_t, w_k, w_e=0.0,
                rng: np.random.Generator | None = None) -> SearchResult:

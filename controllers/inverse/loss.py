@@ -53,6 +53,7 @@ import numpy as np
 
 from finsim import gait as gait_mod
 
+REVERSAL_PRICINGS: Final = ("motor", "free-turn")  # how L_k prices a change of thrust sign
 MAX_TARGET_N: Final = 5.0  # |target| above this is a ValueError (LSTM range is ~1.3 N)
 _KEY_DECIMALS: Final = 9  # rounding of normalised coordinates for the evaluation cache
 
@@ -169,6 +170,11 @@ class Objective:
       flow_speed_m_s: flow speed for the propulsive efficiency, m/s (>= 0).
       power_scale_w: power scale of ``L_e`` at zero flow speed, W (> 0).
       max_evals: evaluation budget; :attr:`exhausted` turns true once reached.
+      reversal: how a change of thrust sign is priced: ``"motor"`` (default, finsim's
+        choice: ``L_k`` between motor commands, so the pitch flip costs ``2 |p| / s_p``)
+        or ``"free-turn"`` (the paper's symmetry read literally: the fin turns round for
+        free, ``L_k`` is measured from the pitch-flipped current command; a sensitivity
+        option, ``docs/inverse.md``).
 
     ``evaluate(z)`` takes normalised, already projected motor-space points ``(k, 4)``,
     evaluates the ones not in the cache in ONE batched ``mean_thrust_n`` call on their
@@ -183,7 +189,9 @@ class Objective:
 
     def __init__(self, forward_model, target_thrust_n, current_gait, w_t, w_k, w_e=0.0,
                  flow_speed_m_s: float = 0.0, power_scale_w: float = 1.0,
-                 max_evals: int = 10_000):
+                 max_evals: int = 10_000, reversal: str = "motor"):
+        if reversal not in REVERSAL_PRICINGS:
+            raise ValueError(f"reversal = {reversal!r}: unknown; choose from {list(REVERSAL_PRICINGS)}")
         if not callable(getattr(forward_model, "mean_thrust_n", None)):
             raise ValueError(
                 f"forward_model: {type(forward_model).__name__} has no mean_thrust_n(gaits)"
@@ -202,6 +210,12 @@ class Objective:
         self.max_evals = int(max_evals)
         self.target_w = self.target_n  # the motor box holds both signs: no frame change
         self.z_current = gait_mod.to_normalised(gait_mod.to_motor(self.current[None]))[0]
+        self.reversal = reversal
+        if (reversal == "free-turn" and self.target_n != 0.0
+                and np.sign(self.target_n) != gait_mod.motor_sign(self.z_current[None])[0]):
+            # The paper's implicit reading: turning the fin round costs nothing, so L_k is
+            # measured from the current kinematics in the request's direction.
+            self.z_current = self.z_current * np.array([1.0, -1.0, 1.0, 1.0])
         self.z_start = project_z(self.z_current)[0]  # (4,) in the domain
         # key -> (thrust_n of the command (signed), power_w)
         self._cache: dict[tuple, tuple[float, float]] = {}

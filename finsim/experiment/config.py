@@ -16,6 +16,7 @@ import numpy as np
 
 from controllers.estimation import KalmanConfig
 from controllers.inverse import SEARCHERS, option_names
+from controllers.inverse.loss import REVERSAL_PRICINGS
 from controllers.pid import PIDConfig
 from finsim import gait as gait_mod
 from finsim.checks import check_int, is_number, load_toml
@@ -63,6 +64,9 @@ class ClosedLoopConfig:
     # Searcher options, ((searcher, option, value), ...), e.g. (("mc", "radius_steps_per_n",
     # 30.0),); TOML: [searcher_options.mc] radius_steps_per_n = 30.0. Default: none.
     searcher_options: tuple[tuple[str, str, float], ...] = ()
+    # How the searchers price a change of thrust sign: "motor" (the pitch flip costs
+    # 2 |p| / s_p) or "free-turn" (the paper's symmetry read literally); docs/inverse.md.
+    reversal_pricing: str = "motor"
 
     def __post_init__(self):
         check_int(self.seed, "ClosedLoopConfig.seed", 0)
@@ -150,6 +154,9 @@ class ClosedLoopConfig:
                 f"{gait_mod.UPPER[2]:g} Hz); the filter needs a sample every cycle"
             )
         object.__setattr__(self, "initial_gait", tuple(float(v) for v in g[0]))
+        if self.reversal_pricing not in REVERSAL_PRICINGS:
+            raise ValueError(f"ClosedLoopConfig.reversal_pricing = {self.reversal_pricing!r}: unknown; "
+                             f"choose from {list(REVERSAL_PRICINGS)}")
         opts = []
         for item in self.searchers_options_items():
             if not (isinstance(item, (tuple, list)) and len(item) == 3):
@@ -176,7 +183,10 @@ class ClosedLoopConfig:
 
     def options_for(self, searcher: str) -> dict[str, float]:
         """The keyword options of ``searcher`` (``make_searcher(searcher, model, **options)``)."""
-        return {k: v for name, k, v in self.searcher_options if name == searcher}
+        opts: dict = {k: v for name, k, v in self.searcher_options if name == searcher}
+        if self.reversal_pricing != "motor":
+            opts["reversal"] = self.reversal_pricing
+        return opts
 
     @property
     def steps_per_sample(self) -> int:
