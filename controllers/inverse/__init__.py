@@ -26,7 +26,7 @@ from __future__ import annotations
 import inspect
 
 from controllers.inverse.base import Searcher
-from controllers.inverse.loss import MAX_TARGET_N, Objective, SearchResult
+from controllers.inverse.loss import MAX_TARGET_N, ForwardModelError, Objective, SearchResult
 from controllers.inverse.monte_carlo import MonteCarloSearcher
 from controllers.inverse.pattern import GeneralizedPatternSearcher, PatternSearcher
 from controllers.inverse.peers import PymooPatternSearcher, ScipySearcher
@@ -67,5 +67,5 @@ _CLASSES = {"mc": (MonteCarloSearcher, {}), "hjps": (PatternSearcher, {}),
             "pymoo-ps": (PymooPatternSearcher, {})}
 
 
-__all__ = ["make_searcher", "SearchResult", "Objective", "Searcher", "SEARCHERS",
+__all__ = ["make_searcher", "ForwardModelError", "SearchResult", "Objective", "Searcher", "SEARCHERS",
            "PAPER_SEARCHERS", "OWN_SEARCHERS", "PEER_SEARCHERS", "MAX_TARGET_N"]

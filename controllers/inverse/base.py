@@ -20,9 +20,11 @@ def check_positive(name: str, value, integer: bool = False, allow_zero: bool = F
       ValueError: naming the option, the value and what is allowed.
     """
     what = "an integer" if integer else "a number"
+    if isinstance(value, (bool, str, bytes)) or type(value).__name__ == "bool_":
+        raise ValueError(f"{name} = {value!r} is not {what}")
     try:
         v = float(value)
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError, OverflowError) as exc:
         raise ValueError(f"{name} = {value!r} is not {what}") from exc
     ok = math.isfinite(v) and (v >= 0.0 if allow_zero else v > 0.0)
     if integer and ok:

@@ -57,6 +57,16 @@ MAX_TARGET_N: Final = 5.0  # |target| above this is a ValueError (LSTM range is 
 _KEY_DECIMALS: Final = 9  # rounding of normalised coordinates for the evaluation cache
 
 
+class ForwardModelError(ValueError):
+    """A forward model returned a non-finite thrust or power inside an inverse search.
+
+    Raised by :class:`Objective` where the model's outputs arrive, naming the model's type
+    and the first gaits whose outputs were NaN or infinite, so a searcher never ranks NaN
+    losses silently and never blames the gait. A ``ValueError``: the command line reports
+    it as a user error (a broken checkpoint or model factory), exit 2.
+    """
+
+
 @dataclasses.dataclass(frozen=True)
 class SearchResult:
     """The answer of one inverse search.
@@ -83,9 +93,11 @@ def check_target(target_thrust_n) -> float:
     Raises:
       ValueError: not a finite number, or ``|target| > MAX_TARGET_N``.
     """
+    if isinstance(target_thrust_n, (bool, np.bool_, str, bytes)):
+        raise ValueError(f"target_thrust_n = {target_thrust_n!r} is not a number; expected a thrust in N")
     try:
         t = float(target_thrust_n)
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError, OverflowError) as exc:
         raise ValueError(f"target_thrust_n = {target_thrust_n!r} is not a number") from exc
     if not math.isfinite(t):
         raise ValueError(f"target_thrust_n = {t} is not finite; expected a thrust in N")
@@ -104,6 +116,8 @@ def check_weights(w_t, w_k, w_e) -> tuple[float, float, float]:
     """
     out = []
     for name, w in (("w_t", w_t), ("w_k", w_k), ("w_e", w_e)):
+        if isinstance(w, (bool, np.bool_, str, bytes)):
+            raise ValueError(f"{name} = {w!r} is not a number")
         try:
             v = float(w)
         except (TypeError, ValueError) as exc:
@@ -249,10 +263,21 @@ class Objective:
                     f"forward_model.{name} returned {out.shape[0]} values for "
                     f"{len(new_rows)} gaits"
                 )
+        for name, out in (("mean_thrust_n", thrust), ("mean_power_w", power if self.w_e > 0.0 else None)):
+            if out is not None and not np.all(np.isfinite(out)):
+                self._raise_non_finite(name, gaits, out)
         self.n_evals += len(new_rows)
         thrust = sign * thrust  # the paper's symmetry: T(s, -p, f, o) = -T(s, p, f, o)
         for k, t, p in zip(new_keys, thrust, power):
             self._cache[k] = (float(t), float(p))
+
+    def _raise_non_finite(self, name: str, gaits: np.ndarray, out: np.ndarray) -> None:
+        bad = np.flatnonzero(~np.isfinite(out))
+        shown = "; ".join(f"{np.array2string(gaits[i], precision=4)} -> {out[i]}" for i in bad[:3])
+        raise ForwardModelError(
+            f"forward model {type(self.model).__name__}.{name} returned {len(bad)} non-finite "
+            f"value(s) for {len(out)} gait(s) (stroke_amp_deg, pitch_amp_deg, flap_freq_hz, "
+            f"offset_deg): {shown}{' ...' if len(bad) > 3 else ''}")
 
     def is_cached(self, z) -> np.ndarray:
         """``(k,)`` bool: which normalised points ``(k, 4)`` are already evaluated (free to ask)."""
@@ -267,7 +292,10 @@ class Objective:
         """
         if self.w_e > 0.0:
             raise ValueError("Objective.seed: seeded points carry no power; not allowed with w_e > 0")
-        for k, t in zip(self.keys(np.atleast_2d(z)), np.asarray(thrust_n, dtype=float).reshape(-1)):
+        thrust_n = np.asarray(thrust_n, dtype=float).reshape(-1)
+        if not np.all(np.isfinite(thrust_n)):
+            self._raise_non_finite("mean_thrust_n", gait_mod.from_normalised(np.atleast_2d(z)), thrust_n)
+        for k, t in zip(self.keys(np.atleast_2d(z)), thrust_n):
             self._cache.setdefault(k, (float(t), float("nan")))
 
     def terms(self, z) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
