@@ -67,3 +67,15 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, FileNotFoundError) as exc:  # user errors: a message, not a traceback
         print(f"finsim {name}: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:  # a path the user named: a file where a folder was meant, read-only, full
+        print(f"finsim {name}: error: {describe_os_error(exc)}", file=sys.stderr)
+        return 2
+
+
+def describe_os_error(exc: OSError) -> str:
+    """``"<path>: <reason>"`` of an OSError (both paths of a rename), else its text."""
+    reason = exc.strerror or str(exc) or type(exc).__name__
+    paths = [p for p in (exc.filename, exc.filename2) if p is not None]
+    if not paths:
+        return f"{reason} ({type(exc).__name__})"
+    return f"{' -> '.join(repr(str(p)) for p in paths)}: {reason}"

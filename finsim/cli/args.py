@@ -17,6 +17,14 @@ import argparse
 from pathlib import Path
 
 # --------------------------------------------------------------------------- flags
+def nonempty_path(text: str) -> Path:
+    """argparse ``type`` of a path flag: ``""`` is refused (``Path("")`` would be ``.``)."""
+    if not str(text).strip():
+        raise argparse.ArgumentTypeError("must be a non-empty path (an empty one would mean "
+                                         "the working folder)")
+    return Path(text)
+
+
 def add_seed_argument(parser: argparse.ArgumentParser, default: int = 0,
                       what: str = "the run") -> None:
     """Add ``--seed INT`` (``args.seed``): seed of every random draw in ``what``."""
@@ -28,8 +36,19 @@ def add_seed_argument(parser: argparse.ArgumentParser, default: int = 0,
 def add_out_argument(parser: argparse.ArgumentParser, default: str | None,
                      what: str = "output folder") -> None:
     """Add ``--out PATH`` (``args.out``, a :class:`pathlib.Path` or None)."""
-    parser.add_argument("--out", type=Path, default=None if default is None else Path(default),
+    parser.add_argument("--out", type=nonempty_path, default=None if default is None else Path(default),
                         help=f"{what} (created if missing)")
+
+
+def add_overwrite_argument(parser: argparse.ArgumentParser) -> None:
+    """Add ``--overwrite`` (``args.overwrite``): replace an earlier run's results in ``--out``.
+
+    Without it a command refuses an ``--out`` folder that holds another run's results
+    (:func:`finsim.outdir.claim_output_dir`).
+    """
+    parser.add_argument("--overwrite", action="store_true",
+                        help="replace the results of an earlier run in --out (default: refuse "
+                             "a folder that holds them)")
 
 
 def add_config_argument(parser: argparse.ArgumentParser, positional: bool = False,

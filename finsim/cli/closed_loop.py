@@ -12,6 +12,7 @@ from finsim.cli import args as args_mod
 from finsim.experiment.config import DEFAULT_SEARCHERS, ClosedLoopConfig, load_config
 from finsim.experiment.grid import run_grid
 from finsim.experiment.report import write_outputs
+from finsim.outdir import claim_output_dir
 from finsim.threads import one_torch_thread
 
 
@@ -28,6 +29,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--cycles-per-target", type=int, default=None,
                         help="flapping cycles per target (paper: 15)")
     args_mod.add_workers_argument(parser, "worker processes for the searcher x weight runs")
+    args_mod.add_overwrite_argument(parser)
 
 
 def config_from_args(args: argparse.Namespace) -> ClosedLoopConfig:
@@ -54,13 +56,13 @@ def config_from_args(args: argparse.Namespace) -> ClosedLoopConfig:
 
 def run(args: argparse.Namespace) -> int:
     config = config_from_args(args)  # validated before anything runs
-    out = Path(args.out)
     args_mod.check_workers(args.workers)
-    one_torch_thread()
-    t0 = time.perf_counter()
-    summaries = run_grid(config, out, workers=args.workers)
-    md = write_outputs(config, summaries, out)
-    wall = time.perf_counter() - t0
+    with claim_output_dir(args.out, overwrite=args.overwrite, what="finsim closed-loop") as out:
+        one_torch_thread()
+        t0 = time.perf_counter()
+        summaries = run_grid(config, out, workers=args.workers)
+        md = write_outputs(config, summaries, out)
+        wall = time.perf_counter() - t0
     print(md)
     steps = sum(r.physics_steps for r in summaries)
     sim = sum(r.sim_time_s for r in summaries)

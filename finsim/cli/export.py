@@ -7,6 +7,7 @@ from pathlib import Path
 
 from finsim.cli import args as args_mod
 from finsim.cli import config as cliconfig
+from finsim.outdir import claim_output_file
 from finsim.surrogate import DEFAULT_LSTM
 from finsim.surrogate.export import export_onnx
 
@@ -41,7 +42,8 @@ def options(args: argparse.Namespace) -> argparse.Namespace:
 
 def run(args: argparse.Namespace) -> int:
     args = options(args)
-    out = export_onnx(args.checkpoint, args.out, opset=args.opset)
+    with claim_output_file(args.out, what="finsim export"):
+        out = export_onnx(args.checkpoint, args.out, opset=args.opset)
     print(f"wrote {out} ({out.stat().st_size / 1024:.0f} KiB): inputs static (batch, 4), "
           "angles (batch, 50, 2) deg; output thrust_n (batch, 50) N")
     return 0

@@ -15,7 +15,9 @@ from finsim.checks import check_seed
 from finsim.cli import args as args_mod
 from finsim.experiment.config import ClosedLoopConfig, load_config
 from finsim.glbackend import GL_BACKENDS, RenderBackendError, select_backend
-from finsim.render import CAMERAS, SceneRenderer, check_size, draw_overlay, frame_states, record_run, write_mp4
+from finsim.outdir import claim_output_file
+from finsim.render import (CAMERAS, SceneRenderer, check_frames, check_size, draw_overlay, frame_states,
+                           record_run, write_mp4)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -69,9 +71,12 @@ def _closed_loop_config(args):
 def run(args: argparse.Namespace) -> int:
     # Validate everything cheap before the GL backend is chosen and anything runs.
     check_size(args.width, args.height)
-    for name, v in (("--seconds", args.seconds), ("--fps", args.fps)):
-        if not (math.isfinite(v) and v > 0):
-            raise ValueError(f"{name} = {v!r}: must be a finite number > 0")
+    check_frames(args.seconds, args.fps)  # a bound on the work: at most MAX_FRAMES
+    with claim_output_file(args.out, what="finsim render"):
+        return _render(args)
+
+
+def _render(args: argparse.Namespace) -> int:
     try:
         backend = select_backend(args.gl)
     except RenderBackendError as exc:

@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 from finsim.cli import args as args_mod
+from finsim.outdir import claim_output_dir
 from finsim.experiment.sweep import (CONFIG_COPY, HEATMAP_PNG, RESULTS_FILE, load_config, plot_heatmap,
                                      point_id, run_sweep, summarise, write_summary)
 
@@ -28,18 +29,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--resume", action="store_true",
                         help="continue the sweep in --out, skipping points already in "
                              "results.jsonl")
+    args_mod.add_overwrite_argument(parser)
     parser.add_argument("--dry-run", action="store_true",
                         help="print the number of points and the first few, run nothing")
 
 
 def run(args: argparse.Namespace) -> int:
     config = load_config(args.config)
-    out = Path(args.out)
     if args.dry_run:
         print(f"{len(config.points)} point(s), run function {config.run_function}")
         for p in config.points[:5]:
             print(f"  {point_id(p)}  {json.dumps(p, sort_keys=True)}")
         return 0
+    with claim_output_dir(args.out, overwrite=args.overwrite, resume=args.resume,
+                          what="finsim sweep") as out:
+        return _run_claimed(args, config, out)
+
+
+def _run_claimed(args: argparse.Namespace, config, out: Path) -> int:
     try:
         rows = run_sweep(config, out, workers=args.workers, ray_address=args.ray_address,
                          resume=args.resume)

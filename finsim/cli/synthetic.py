@@ -8,6 +8,7 @@ from pathlib import Path
 from finsim.checks import check_seed
 from finsim.cli import args as args_mod
 from finsim.cli import config as cliconfig
+from finsim.outdir import claim_output_dir
 from finsim.experiment.synthetic import THRUST_WEIGHTS, format_summary, run_synthetic
 from finsim.surrogate import resolve_forward_model
 from finsim.threads import set_torch_threads
@@ -51,6 +52,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     args_mod.add_seed_argument(parser, what="the request sequences and the Monte Carlo samples")
     args_mod.add_out_argument(parser, default="results/synthetic",
                              what="output folder for synthetic.csv, summary.csv and synthetic.png")
+    args_mod.add_overwrite_argument(parser)
     cliconfig.add_config_defaults(parser, cli_defaults())
 
 
@@ -90,9 +92,9 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--threads = {args.threads}; expected >= 1")
     if args.model != "analytic":
         set_torch_threads(args.threads)
-    model = resolve_forward_model(args.model, "--model")
-    out = Path(args.out)
-    rows, summary = run_synthetic(model, names, weights, seed, args.n_requests, out)
+    with claim_output_dir(args.out, overwrite=args.overwrite, what="finsim synthetic") as out:
+        model = resolve_forward_model(args.model, "--model")
+        rows, summary = run_synthetic(model, names, weights, seed, args.n_requests, out)
     print(f"model: {args.model}; {len(rows)} requests; CSV {out / 'synthetic.csv'}; figure {out / 'synthetic.png'}")
     print(format_summary(summary))
     return 0

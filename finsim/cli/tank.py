@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 from pathlib import Path
 from typing import Final
@@ -10,6 +11,7 @@ from typing import Final
 from finsim import gait as gait_mod
 from finsim.cli import args as args_mod
 from finsim.cli import config as cliconfig
+from finsim.outdir import claim_output_file
 from finsim.progress import progress_enabled
 from finsim.tank import SAMPLES_PER_CYCLE, default_path, plot_mean_thrust, run_tank, save
 
@@ -28,7 +30,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     args_mod.add_out_argument(parser, None, what="tank data file to write, .npz (default: the cache "
                              "file tank_v1_seed<SEED>.npz)")
     args_mod.add_seed_argument(parser, what="the tank's sensor noise and cycle-to-cycle gains")
-    parser.add_argument("--plot", type=Path, metavar="PATH",
+    parser.add_argument("--plot", type=args_mod.nonempty_path, metavar="PATH",
                         help="also write the mean-thrust heatmap PNG to this file")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     cliconfig.add_config_defaults(parser, CLI_DEFAULTS)
@@ -42,8 +44,16 @@ def options(args: argparse.Namespace) -> argparse.Namespace:
 def run(args: argparse.Namespace) -> int:
     args = options(args)
     out = args.out if args.out is not None else default_path(args.seed)
-    data = run_tank(seed=args.seed, progress=progress_enabled(args.no_progress))
-    save(data, out)
+    # --out and --plot are checked (and locked) before the tank runs, not after
+    with claim_output_file(out, what="finsim tank"), contextlib.ExitStack() as stack:
+        if args.plot is not None:
+            stack.enter_context(claim_output_file(args.plot, what="finsim tank --plot"))
+        data = run_tank(seed=args.seed, progress=progress_enabled(args.no_progress))
+        save(data, out)
+        return _report(args, data, out)
+
+
+def _report(args: argparse.Namespace, data, out) -> int:
     mt = data.mean_thrust_n
     att = gait_mod.is_attainable(data.gaits)
     print(f"wrote {out}: {data.n_gaits} gaits x {data.n_cycles} cycles x {SAMPLES_PER_CYCLE} "

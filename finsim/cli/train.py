@@ -10,6 +10,7 @@ from finsim.cli import config as cliconfig
 from finsim.progress import progress_enabled
 from finsim.surrogate import checkpoint as ckpt_mod
 from finsim.surrogate import data as data_mod
+from finsim.outdir import claim_output_file
 from finsim.paths import CHECKPOINT_DIR
 from finsim.surrogate.train import DEFAULT_EPOCHS, TrainConfig, load_tank, plot_losses, train
 
@@ -53,7 +54,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="LSTM input histories: the tank's measured angles, one sample per cycle, "
                              "or the motor model's")
     parser.add_argument("--holdout", action="store_true", help="train without the paper's holdout gaits")
-    parser.add_argument("--out", type=Path, metavar="PATH",
+    parser.add_argument("--out", type=args_mod.nonempty_path, metavar="PATH",
                         help="checkpoint file to write (default finsim/checkpoints/<kind>_default.pt "
                              "or _holdout.pt)")
     parser.add_argument("--loss-png", type=Path, metavar="PATH",
@@ -70,7 +71,7 @@ def options(args: argparse.Namespace) -> argparse.Namespace:
 
 def train_config(opts: argparse.Namespace) -> TrainConfig:
     """The :class:`TrainConfig` of resolved options (see :func:`options`); validates them."""
-    return TrainConfig(kind=opts.kind, epochs=opts.epochs or DEFAULT_EPOCHS[opts.kind], seed=opts.seed,
+    return TrainConfig(kind=opts.kind, epochs=DEFAULT_EPOCHS[opts.kind] if opts.epochs is None else opts.epochs, seed=opts.seed,
                        lr=opts.lr, lr_final_fraction=opts.lr_final_fraction,
                        batch_size=opts.batch_size, mean_weight=opts.mean_weight,
                        inputs=opts.inputs, holdout=opts.holdout, threads=opts.threads)
@@ -80,11 +81,16 @@ def run(args: argparse.Namespace) -> int:
     args = options(args)
     config = train_config(args)  # validated before the tank data is loaded
     show = progress_enabled(args.no_progress)
-    tank, description = load_tank(args.data, args.data_seed, progress=show)
     out = Path(args.out) if args.out else CHECKPOINT_DIR / f"{args.kind}_{'holdout' if args.holdout else 'default'}.pt"
-    ckpt, losses = train(tank, config, description=description, progress=show)
-    ckpt_mod.save(out, ckpt)
     png = Path(args.loss_png) if args.loss_png else out.with_name(f"loss_{out.stem}.png")
+    with claim_output_file(out, what="finsim train"), claim_output_file(png, what="finsim train"):
+        tank, description = load_tank(args.data, args.data_seed, progress=show)
+        ckpt, losses = train(tank, config, description=description, progress=show)  # refuses a diverged fit
+        ckpt_mod.save(out, ckpt)
+        return _report(args, ckpt, losses, out, png)
+
+
+def _report(args: argparse.Namespace, ckpt: dict, losses, out: Path, png: Path) -> int:
     plot_losses(losses, png, f"{args.kind} training loss ({ckpt['data']['train_gaits']} gaits)")
     m = ckpt["metrics"]
     print(f"wrote {out} ({out.stat().st_size / 1024:.0f} KiB) and {png}")

@@ -32,8 +32,25 @@ from finsim.surrogate import load
 from finsim.surrogate.infer import onnx_bytes
 
 
+def check_opset(opset) -> int:
+    """``opset`` if it is an integer this torch can export (``ValueError`` naming the range)."""
+    try:
+        from torch.onnx._constants import ONNX_MAX_OPSET, ONNX_MIN_OPSET
+    except ImportError:  # a torch without the constants: let torch decide
+        ONNX_MIN_OPSET, ONNX_MAX_OPSET = 1, 10**6
+    if isinstance(opset, bool) or not isinstance(opset, int) or not ONNX_MIN_OPSET <= opset <= ONNX_MAX_OPSET:
+        raise ValueError(f"--opset = {opset!r}: this torch exports ONNX opsets "
+                         f"{ONNX_MIN_OPSET}..{ONNX_MAX_OPSET}")
+    return opset
+
+
 def export_onnx(checkpoint, out, opset: int = 17) -> Path:
-    """Export the LSTM checkpoint ``checkpoint`` to ONNX file ``out``; returns ``out``."""
+    """Export the LSTM checkpoint ``checkpoint`` to ONNX file ``out``; returns ``out``.
+
+    Raises:
+      ValueError: an opset this torch cannot export (checked before anything is loaded).
+    """
+    check_opset(opset)
     model = load(checkpoint, kind="lstm", backend="torch")
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
