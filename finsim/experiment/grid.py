@@ -12,6 +12,7 @@ from pathlib import Path
 
 from finsim.experiment.config import ClosedLoopConfig
 from finsim.experiment.loop import RunSummary, default_forward_model, run_closed_loop
+from finsim.orphans import exit_with_parent
 from finsim.progress import progress as progress_bar
 from finsim.threads import one_torch_thread
 
@@ -68,11 +69,15 @@ def run_grid(config: ClosedLoopConfig, out_dir: str | os.PathLike, workers: int 
             import multiprocessing as mp
             import queue as queue_mod
             from concurrent.futures import ProcessPoolExecutor
+            from multiprocessing.managers import SyncManager
 
             ctx = mp.get_context("spawn")
-            manager = ctx.Manager()
+            manager = SyncManager(ctx=ctx)
+            manager.start(exit_with_parent, (os.getpid(),))  # the queue's server, too, ends with the driver
             q = manager.Queue()
-            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
+                                     initializer=exit_with_parent,
+                                     initargs=(os.getpid(),)) as pool:
                 futs = {pool.submit(_grid_worker, config, s, w, str(out / run_file_name(s, w)),
                                     forward_model, q): (s, w) for s, w in jobs}
                 pending = set(futs)

@@ -123,7 +123,11 @@ def _run_local(function: str, points: Sequence[dict], workers: int) -> Iterable[
     import multiprocessing
 
     ctx = multiprocessing.get_context("spawn")
-    pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+    from finsim.orphans import exit_with_parent
+
+    # initializer: a worker ends once this driver is gone (kill -9 included)
+    pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=exit_with_parent,
+                                  initargs=(os.getpid(),))
     try:
         futures = [pool.submit(run_point, function, p) for p in points]
         for fut in cf.as_completed(futures):
@@ -193,7 +197,13 @@ def run_sweep(config: SweepConfig, out: str | os.PathLike, workers: int = 1,
         # next row onto the fragment.
         raise ValueError(f"{str(results)!r} already has {len(existing)} complete result(s); "
                          "pass --resume to continue that sweep or choose another --out")
-    done_ids = {r["id"] for r in existing}
+    # One row per id: a results file written by two runs at once (before the folder lock)
+    # may hold a point twice; the first row counts, as on resume.
+    unique: dict[str, dict[str, Any]] = {}
+    for r in existing:
+        unique.setdefault(r["id"], r)
+    existing = list(unique.values())
+    done_ids = set(unique)
     todo = [p for p in config.points if point_id(p) not in done_ids]
     if ray_address is not None:
         rows_iter = _run_ray(config.run_function, todo, ray_address, workers)
