@@ -47,7 +47,7 @@ import math
 import os
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, Final
 
 import numpy as np
 
@@ -313,11 +313,14 @@ class SceneRenderer:
         self.close()
 
 
+MAX_SIZE_PX: Final = 4096  # largest frame side, px (H.264 level 5.1 and MuJoCo's buffer)
+
+
 def check_size(width, height) -> None:
-    """Raise ``ValueError`` unless width and height are even integers >= 16 (px)."""
+    """Raise ``ValueError`` unless width and height are even integers in 16..MAX_SIZE_PX (px)."""
     for name, v in (("--width", width), ("--height", height)):
-        if isinstance(v, bool) or not isinstance(v, int) or v < 16 or v % 2:
-            raise ValueError(f"{name} = {v!r}: must be an even integer >= 16 (px; "
+        if isinstance(v, bool) or not isinstance(v, int) or v < 16 or v > MAX_SIZE_PX or v % 2:
+            raise ValueError(f"{name} = {v!r}: must be an even integer in 16..{MAX_SIZE_PX} (px; "
                              "H.264 in yuv420p needs even sizes)")
 
 
@@ -380,38 +383,96 @@ def draw_overlay(frame: np.ndarray, state: FrameState,
 
 
 # ---------------------------------------------------------------------- encode
+class VideoWriteError(OSError):
+    """ffmpeg did not produce the MP4 (it failed, or the disk is full); names the file.
+
+    The file at the path is left as it was: the video is encoded into a temporary file
+    beside it and moved into place only once it holds a readable video.
+    """
+
+
+MAX_FRAMES: Final = 30_000  # frames of one clip: 20 min at 25 fps (the default clip is 200)
+
+
+def check_frames(seconds: float, fps: float) -> int:
+    """Frames of a clip of ``seconds`` at ``fps``; ``ValueError`` unless 1..MAX_FRAMES."""
+    for name, v in (("--seconds", seconds), ("--fps", fps)):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
+            raise ValueError(f"{name} = {v!r}: must be a finite number > 0")
+    n = math.floor(seconds * fps + 1e-9)
+    if n > MAX_FRAMES:
+        raise ValueError(f"--seconds {seconds:g} x --fps {fps:g} = {n:,} frames: at most "
+                         f"{MAX_FRAMES:,} frames per clip; lower --fps or --seconds")
+    return max(1, n)
+
+
 def write_mp4(path: str | os.PathLike, frames, width: int, height: int, fps: float,
               total: int | None = None, show_progress: bool = True) -> int:
     """Encode ``frames`` (an iterable of uint8 ``(height, width, 3)``) as H.264 MP4.
 
-    Returns the number of frames written. Uses imageio-ffmpeg's bundled ffmpeg.
+    Returns the number of frames written. Uses imageio-ffmpeg's bundled ffmpeg. The
+    video goes to a temporary file beside ``path`` and replaces ``path`` only when
+    ffmpeg has written a readable video of at least one frame.
+
+    Raises:
+      VideoWriteError: ffmpeg failed or could not write (disk full, ...); ``path`` is
+        unchanged and no partial file is left.
+      ValueError: a frame of the wrong shape or type.
     """
     import imageio_ffmpeg
 
     check_size(width, height)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    writer = imageio_ffmpeg.write_frames(str(path), (width, height), fps=fps, codec="libx264",
-                                         pix_fmt_in="rgb24", pix_fmt_out="yuv420p",
-                                         macro_block_size=1, quality=7,
-                                         ffmpeg_log_level="error")
-    writer.send(None)  # start ffmpeg
+    tmp = path.with_name(f".{path.stem}.part{os.getpid()}{path.suffix or '.mp4'}")
     n = 0
     bar = progress(total=total, desc="render", unit="frame") if show_progress else None
     try:
-        for frame in frames:
-            if frame.shape != (height, width, 3) or frame.dtype != np.uint8:
-                raise ValueError(f"frame {n}: shape {frame.shape} {frame.dtype}, expected "
-                                 f"({height}, {width}, 3) uint8")
-            writer.send(np.ascontiguousarray(frame))
-            n += 1
-            if bar is not None:
-                bar.update(1)
+        writer = imageio_ffmpeg.write_frames(str(tmp), (width, height), fps=fps, codec="libx264",
+                                             pix_fmt_in="rgb24", pix_fmt_out="yuv420p",
+                                             macro_block_size=1, quality=7,
+                                             ffmpeg_log_level="error", output_params=["-f", "mp4"])
+        try:
+            writer.send(None)  # start ffmpeg
+            for frame in frames:
+                if frame.shape != (height, width, 3) or frame.dtype != np.uint8:
+                    raise ValueError(f"frame {n}: shape {frame.shape} {frame.dtype}, expected "
+                                     f"({height}, {width}, 3) uint8")
+                writer.send(np.ascontiguousarray(frame))
+                n += 1
+                if bar is not None:
+                    bar.update(1)
+        finally:
+            writer.close()
+        _check_video(tmp, path, n)
+        os.replace(tmp, path)
+    except (OSError, RuntimeError) as exc:
+        if isinstance(exc, VideoWriteError):
+            raise
+        reason = (getattr(exc, "strerror", None) or str(exc).splitlines()[0]) if str(exc) else type(exc).__name__
+        raise VideoWriteError(f"ffmpeg could not write the video: {reason}") from exc
     finally:
-        writer.close()
+        Path(tmp).unlink(missing_ok=True)
         if bar is not None:
             bar.close()
     return n
+
+
+def _check_video(tmp: Path, path: Path, n: int) -> None:
+    """Raise :class:`VideoWriteError` unless ``tmp`` holds a readable video of ``n >= 1`` frames."""
+    import imageio_ffmpeg
+
+    size = tmp.stat().st_size if tmp.exists() else 0
+    if n == 0 or size == 0:
+        raise VideoWriteError(f"ffmpeg wrote no video for {str(path)!r} ({n} frame(s) sent, "
+                              f"{size} bytes written); the disk may be full or ffmpeg failed")
+    try:
+        gen = imageio_ffmpeg.read_frames(str(tmp))
+        next(gen)  # the header: ffmpeg can parse the file
+        gen.close()
+    except (OSError, RuntimeError, StopIteration) as exc:
+        raise VideoWriteError(f"ffmpeg wrote an unreadable video for {str(path)!r}: "
+                              f"{str(exc).splitlines()[0] if str(exc) else type(exc).__name__}") from None
 
 
 def read_mp4(path: str | os.PathLike) -> tuple[dict, list[np.ndarray]]:
