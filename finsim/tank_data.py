@@ -63,6 +63,10 @@ CSV_GAIT_COLUMNS: Final = gait_mod.COLUMNS
 CSV_REQUIRED: Final = ("gait_id", "cycle", "sample") + CSV_GAIT_COLUMNS + (
     "stroke_deg", "pitch_deg", "thrust_n")
 CSV_OPTIONAL: Final = ("power_w",)
+# Plausibility bounds of the histories, |value| <= bound: a hundred times what the fin
+# makes (~1.3 N, +-70 deg, ~2 W), so a unit slip (mN, rad*1000) or a corrupt cell
+# (1e300, finite but absurd) is refused by name instead of training a NaN model.
+PLAUSIBLE_ABS: Final = {"stroke_deg": 360.0, "pitch_deg": 360.0, "thrust_n": 1000.0, "power_w": 1.0e5}
 _ZIP_DATE: Final = (1980, 1, 1, 0, 0, 0)
 
 class TankDataError(ValueError):
@@ -265,6 +269,11 @@ def _validated(path, arrays, seed, metadata) -> TankData:
         if bad.any():
             idx = tuple(int(i) for i in np.argwhere(bad)[0])
             raise TankDataError(f"{path}: {name}{list(idx)} = {a[idx]}; expected finite values")
+        bound = PLAUSIBLE_ABS.get(name)
+        if bound is not None and a.size and np.abs(a).max() > bound:
+            idx = tuple(int(i) for i in np.unravel_index(int(np.argmax(np.abs(a))), a.shape))
+            raise TankDataError(f"{path}: {name}{list(idx)} = {a[idx]:g} is not plausible; "
+                                f"expected |{name}| <= {bound:g} (tank_data.PLAUSIBLE_ABS)")
         out[name] = a
     try:
         gait_mod.check_gaits(out["gaits"])

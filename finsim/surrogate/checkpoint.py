@@ -126,6 +126,11 @@ def validate(ckpt, path, kind: str | None = None) -> None:
     except (RuntimeError, TypeError, AttributeError) as exc:
         raise CheckpointError(f"checkpoint {path}: state_dict does not fit architecture {arch}: "
                               f"{str(exc).splitlines()[0]}") from exc
+    for name, tensor in ckpt["state_dict"].items():
+        if torch.is_tensor(tensor) and tensor.is_floating_point() and not bool(torch.isfinite(tensor).all()):
+            n_bad = int((~torch.isfinite(tensor)).sum())
+            raise CheckpointError(f"checkpoint {path}: weight {name!r} has {n_bad} non-finite "
+                                  f"value(s) of {tensor.numel()}; the model would predict NaN")
     n_features = arch["n_features"] if ckpt["kind"] == "lstm" else arch["n_inputs"]
     from finsim.surrogate.data import ZScore
 

@@ -165,11 +165,19 @@ class ZScore:
         for key, a in (("input_mean", mean), ("input_std", std)):
             if a.shape != (n_features,) or not np.all(np.isfinite(a)):
                 raise ValueError(f"normalisation.{key}: expected {n_features} finite values, got {a}")
-        tsd = float(d["target_std"])
+        target = {}
+        for key in ("target_mean", "target_std"):
+            try:
+                target[key] = float(d[key])
+            except (TypeError, ValueError) as exc:
+                raise ValueError(f"normalisation.{key} = {d[key]!r}: not a number") from exc
+            if not np.isfinite(target[key]):
+                raise ValueError(f"normalisation.{key} = {target[key]}: must be finite")
+        tsd = target["target_std"]
         if np.any(std <= 0) or not tsd > 0:
             raise ValueError(f"normalisation: standard deviations must be > 0, got input_std = {std}, "
                              f"target_std = {tsd}")
-        return cls(mean, std, float(d["target_mean"]), tsd)
+        return cls(mean, std, target["target_mean"], tsd)
 
 
 def lstm_features(gaits, stroke_deg, pitch_deg) -> np.ndarray:

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
+from typing import Final
 
 import numpy as np
 import torch
@@ -64,6 +65,34 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.inputs = {self.inputs!r}: must be one of {data_mod.INPUT_SOURCES}")
 
 
+class TrainingDivergedError(ValueError):
+    """Training ended with a non-finite or diverged model; nothing is saved (names the cause).
+
+    A ``ValueError``: the usual cause is a setting (a huge ``--lr``) or absurd data, and
+    the command line reports it, exit 2, leaving the previous checkpoint file as it was.
+    """
+
+
+# The z-scored targets have unit variance, so predicting their mean scores a loss of
+# about 1 + mean_weight; a final loss ten times that is a fit that ran away.
+DIVERGED_FACTOR: Final = 10.0
+
+
+def check_converged(losses, ckpt: dict, config: TrainConfig) -> None:
+    """Raise :class:`TrainingDivergedError` unless the fit is finite and not diverged."""
+    limit = DIVERGED_FACTOR * (1.0 + (config.mean_weight if config.kind == "lstm" else 0.0))
+    final = float(losses[-1]) if len(losses) else float("nan")
+    if not np.isfinite(final) or final > limit:
+        raise TrainingDivergedError(
+            f"training {config.kind} diverged: final loss {final:.4g} (z-score units; limit "
+            f"{limit:g}, {DIVERGED_FACTOR:g}x the loss of predicting the mean) with lr = "
+            f"{config.lr:g}; lower --lr or check the tank data. Nothing was saved.")
+    for name, tensor in ckpt["state_dict"].items():
+        if tensor.is_floating_point() and not bool(torch.isfinite(tensor).all()):
+            raise TrainingDivergedError(f"training {config.kind}: weight {name!r} is not finite "
+                                        f"(lr = {config.lr:g}); nothing was saved")
+
+
 def train(tank, config: TrainConfig, description: str = "", progress: bool = True):
     """Train one model on ``tank`` and return ``(checkpoint, loss_per_epoch)``.
 
@@ -71,6 +100,11 @@ def train(tank, config: TrainConfig, description: str = "", progress: bool = Tru
     ``metrics`` hold the mean absolute average-thrust error (N) on the training gaits
     and, for a holdout run, on the held-out gaits, both through the forward model
     (motor-model histories, as the searchers use it).
+
+    Raises:
+      TrainingDivergedError: the loss or a weight is not finite, the final loss is above
+        :data:`DIVERGED_FACTOR` times that of predicting the mean, or the model predicts
+        a non-finite thrust.
     """
     from finsim.surrogate import infer
 
@@ -107,8 +141,12 @@ def train(tank, config: TrainConfig, description: str = "", progress: bool = Tru
                      for k, v in dataclasses.asdict(config).items()},
         "metrics": {"final_loss": float(losses[-1]), "loss_per_epoch": [float(v) for v in losses]},
     }
+    check_converged(losses, ckpt, config)
     model = infer.from_checkpoint(ckpt, backend="lean")
     err = np.abs(model.mean_thrust_n(gaits) - data_mod.mean_thrust_n(tank))
+    if not np.all(np.isfinite(err)):
+        raise TrainingDivergedError(f"training {config.kind}: the trained model predicts non-finite "
+                                    f"thrust for {int((~np.isfinite(err)).sum())} gait(s); nothing was saved")
     ckpt["metrics"]["train_mean_abs_error_n"] = float(err[~held].mean())
     if config.holdout:
         ckpt["metrics"]["holdout_mean_abs_error_n"] = float(err[held].mean())
