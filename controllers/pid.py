@@ -73,11 +73,11 @@ class PIDConfig:
     def __post_init__(self):
         check_number_fields(self, names=("kp_n_per_m", "ki_n_per_m_s", "kd_n_s_per_m", "derivative_tau_s"))
         z = self.integral_zone_m
-        if not (isinstance(z, (int, float)) and not math.isnan(z) and z > 0):
+        if not (isinstance(z, (int, float)) and not isinstance(z, bool) and not math.isnan(z) and z > 0):
             raise ValueError(f"PIDConfig.integral_zone_m = {z!r}: must be a number > 0 (m) or inf")
         for name in ("output_min_n", "output_max_n"):
             v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v)):
+            if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)):
                 raise ValueError(f"PIDConfig.{name} = {v!r}: must be a finite number (N)")
         if not self.output_min_n < self.output_max_n:
             raise ValueError(

@@ -60,10 +60,15 @@ def check_number_fields(obj, positive: bool = False, names=None) -> None:
             raise ValueError(f"{type(obj).__name__}.{name} = {v!r}: must be a finite number {bound}")
 
 
+MAX_SEED = 2**32 - 1  # largest seed: every seed is stored and hashed as a 64-bit integer
+
+
 def check_seed(seed: int, name: str = "--seed") -> int:
-    """Return ``seed`` if it is an integer >= 0, else raise ``ValueError`` naming ``name``."""
+    """Return ``seed`` if it is an integer in ``0..MAX_SEED``, else raise ``ValueError`` naming ``name``."""
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ValueError(f"{name} = {seed!r}: must be an integer >= 0")
+    if seed > MAX_SEED:
+        raise ValueError(f"{name} = {seed!r}: must be an integer >= 0 and <= {MAX_SEED} (2**32 - 1)")
     return seed
 
 
@@ -77,6 +82,8 @@ def load_toml(path: str | os.PathLike) -> dict[str, Any]:
         parser's line and column) or not UTF-8.
     """
     path = Path(path)
+    if path.is_dir():
+        raise IsADirectoryError(f"config file {str(path)!r} is a folder, not a TOML file")
     if not path.is_file():
         raise FileNotFoundError(f"config file {str(path)!r} does not exist")
     try:

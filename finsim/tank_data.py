@@ -176,6 +176,8 @@ def load(path) -> TankData:
       TankDataError: malformed or inconsistent contents (names file and field).
     """
     path = Path(path)
+    if path.is_dir():
+        raise IsADirectoryError(f"tank data file {path} is a folder, not a .npz or .csv file")
     if not path.is_file():
         raise FileNotFoundError(f"tank data file {path} does not exist")
     suffix = path.suffix.lower()

@@ -67,6 +67,13 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, FileNotFoundError) as exc:  # user errors: a message, not a traceback
         print(f"finsim {name}: error: {exc}", file=sys.stderr)
         return 2
+    except ArithmeticError as exc:  # a diverged simulation (point mass), an overflow: settings, not a bug
+        print(f"finsim {name}: error: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return 2
+    except MemoryError:
+        print(f"finsim {name}: error: out of memory; ask for less work (targets, cycles, frames)",
+              file=sys.stderr)
+        return 2
     except OSError as exc:  # a path the user named: a file where a folder was meant, read-only, full
         print(f"finsim {name}: error: {describe_os_error(exc)}", file=sys.stderr)
         return 2
@@ -77,5 +84,5 @@ def describe_os_error(exc: OSError) -> str:
     reason = exc.strerror or str(exc) or type(exc).__name__
     paths = [p for p in (exc.filename, exc.filename2) if p is not None]
     if not paths:
-        return f"{reason} ({type(exc).__name__})"
+        return str(exc) or type(exc).__name__
     return f"{' -> '.join(repr(str(p)) for p in paths)}: {reason}"

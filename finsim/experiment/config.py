@@ -15,15 +15,17 @@ from typing import Any, Final
 import numpy as np
 
 from controllers.estimation import KalmanConfig
-from controllers.inverse import SEARCHERS
+from controllers.inverse import MAX_TARGET_N, SEARCHERS
 from controllers.pid import PIDConfig
 from finsim import gait as gait_mod
-from finsim.checks import check_int, is_number, load_toml
+from finsim.checks import check_int, check_seed, is_number, load_toml
 from finsim.experiment.targets import TARGET_MODES, random_targets_m
 from finsim.plant import PLANTS, SurgeParameters, check_whole_steps
 
 DEFAULT_SEARCHERS: Final = ("mc", "hjps", "gps", "map")  # the paper's three and finsim's own
 DEFAULT_WEIGHTS: Final = (0.9, 0.95, 1.0)
+MAX_TARGETS: Final = 100_000  # targets of one run (paper: 100); a bound on the work and the memory
+MAX_CYCLES_PER_TARGET: Final = 10_000  # flapping cycles per target (paper: 15)
 
 
 def known_searchers() -> tuple[str, ...]:
@@ -62,9 +64,16 @@ class ClosedLoopConfig:
     vehicle: SurgeParameters = SurgeParameters()  # point-mass plant only
 
     def __post_init__(self):
-        check_int(self.seed, "ClosedLoopConfig.seed", 0)
+        check_seed(self.seed, "ClosedLoopConfig.seed")
         check_int(self.n_targets, "ClosedLoopConfig.n_targets", 1)
         check_int(self.cycles_per_target, "ClosedLoopConfig.cycles_per_target", 1)
+        for name, bound in (("n_targets", MAX_TARGETS), ("cycles_per_target", MAX_CYCLES_PER_TARGET)):
+            if getattr(self, name) > bound:
+                raise ValueError(f"ClosedLoopConfig.{name} = {getattr(self, name)!r}: at most {bound:,} "
+                                 f"(experiment.config.MAX_{'TARGETS' if name == 'n_targets' else 'CYCLES_PER_TARGET'})")
+        if not isinstance(self.kalman_uses_thrust, (bool, np.bool_)):
+            raise ValueError(f"ClosedLoopConfig.kalman_uses_thrust = {self.kalman_uses_thrust!r}: "
+                             "must be true or false")
         for name in ("target_min_m", "target_max_m"):
             v = getattr(self, name)
             if not (is_number(v) and math.isfinite(v)):
@@ -120,6 +129,11 @@ class ClosedLoopConfig:
                              f"choose from {list(PLANTS)}")
         if not isinstance(self.pid, PIDConfig):
             raise ValueError(f"ClosedLoopConfig.pid must be a PIDConfig, got {type(self.pid).__name__}")
+        for name in ("output_min_n", "output_max_n"):  # the PID's request goes to the searchers
+            v = getattr(self.pid, name)
+            if abs(v) > MAX_TARGET_N:
+                raise ValueError(f"ClosedLoopConfig: [pid] {name} = {v!r} N is outside the searchers' "
+                                 f"range |T| <= {MAX_TARGET_N:g} N (controllers.inverse.MAX_TARGET_N)")
         if not isinstance(self.kalman, KalmanConfig):
             raise ValueError(f"ClosedLoopConfig.kalman must be a KalmanConfig, got {type(self.kalman).__name__}")
         if not isinstance(self.vehicle, SurgeParameters):
@@ -190,6 +204,10 @@ def config_from_dict(data: dict[str, Any], source: str | os.PathLike | None = No
         inner = data.pop("closed_loop")
         if not isinstance(inner, dict):
             raise ValueError(f"{where}: [closed_loop] must be a table")
+        both = sorted(set(inner) & set(data))
+        if both:
+            raise ValueError(f"{where}: {both} set both at the top level and in [closed_loop]; "
+                             "set each key once")
         data.update(inner)
     base = ClosedLoopConfig() if base is None else base
     changes: dict[str, Any] = {}

@@ -85,6 +85,8 @@ def read(path, kind: str | None = None) -> dict:
         weights that do not fit the stated architecture.
     """
     path = Path(path)
+    if path.is_dir():
+        raise IsADirectoryError(f"checkpoint {path}: is a folder, not a checkpoint file")
     if not path.is_file():
         raise FileNotFoundError(f"checkpoint {path}: no such file")
     try:

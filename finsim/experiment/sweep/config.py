@@ -85,8 +85,24 @@ def _random_gains(table, source) -> list[tuple[float, float, float]]:
     return [tuple(float(c[i]) for c in columns) for i in range(n)]
 
 
+def _check_points(points, source) -> None:
+    """Every point of the default run function through the closed-loop config, now.
+
+    So a bad ``[run]`` key, an unknown searcher or PID limits outside the searchers'
+    range fail at parse time (``finsim sweep`` exits 2 before any point runs), not
+    per point at run time. One check per distinct config: cheap, no model is loaded.
+    """
+    from finsim.experiment.sweep.engines import point_config
+
+    for p in points:
+        point_config(p, source=f"{source} (point {point_id(p)})")
+
+
 def parse_config(config: Mapping[str, Any], source: str = "config") -> SweepConfig:
     """Validate a sweep config (the dict of a TOML file) and expand its points.
+
+    With the default run function every point is checked through the closed-loop
+    config here (``[run]`` keys, searcher names, seeds, PID limits).
 
     Raises:
       ValueError: naming the file, the table, the key, the value and what is allowed.
@@ -129,6 +145,9 @@ def parse_config(config: Mapping[str, Any], source: str = "config") -> SweepConf
     if len(set(ids)) != len(ids):  # repeated values in a list: run each point once
         unique = dict(zip(ids, points))
         points = list(unique.values())
+
+    if function == DEFAULT_RUN_FUNCTION:
+        _check_points(points, source)
 
     plot = checks.get_table(config, "plot", source)
     checks.check_keys(plot, ("x", "y"), "plot", source)

@@ -77,6 +77,44 @@ def _jsonable(v):
     return v
 
 
+def point_config(point: Mapping[str, Any], source: str = "sweep point"):
+    """``(ClosedLoopConfig, forward-model name)`` of one point of the default run function.
+
+    The same path the run takes, so :func:`finsim.experiment.sweep.parse_config` can
+    check every point before any runs.
+
+    Raises:
+      ValueError: a gain, ``w_t`` or ``seed`` of the wrong type, or a ``[run]`` key the
+        closed-loop config refuses (named).
+    """
+    from finsim.checks import check_seed, is_number
+    from finsim.experiment.config import config_from_dict
+
+    for k in ("kp", "ki", "kd", "w_t"):
+        if not is_number(point[k]):
+            raise ValueError(f"{source}: {k} = {point[k]!r}: must be a number")
+    options = {k: v for k, v in point.items() if k not in AXES}
+    model_name = options.pop("forward_model", "default")
+    if not isinstance(model_name, str) or not model_name:
+        raise ValueError(f"{source}: [run] forward_model = {model_name!r}: must be a non-empty string")
+    pid = options.pop("pid", {})
+    if not isinstance(pid, Mapping):
+        raise ValueError(f"{source}: [run] pid must be a table, got {pid!r}")
+    pid = dict(pid)
+    pid.update(kp_n_per_m=float(point["kp"]), ki_n_per_m_s=float(point["ki"]),
+               kd_n_s_per_m=float(point["kd"]))
+    try:
+        config = config_from_dict(
+            {**options, "pid": pid, "seed": check_seed(point["seed"], "seed"),
+             "searchers": (point["searcher"],), "weights": (float(point["w_t"]),)},
+            source=source)
+    except ValueError as exc:
+        if source in str(exc):
+            raise
+        raise ValueError(f"{source}: {exc}") from None
+    return config, model_name
+
+
 def closed_loop_point(point: dict[str, Any]) -> dict[str, Any]:
     """The default run function: one closed-loop run of :mod:`finsim.experiment.loop`.
 
@@ -93,19 +131,10 @@ def closed_loop_point(point: dict[str, Any]) -> dict[str, Any]:
     ``kinematic_loss``, ``hold_error_m`` (m), ``max_search_s`` and ``median_search_s``
     (s), ``sim_time_s`` (s), ``physics_steps``, ``wall_time_s`` (s).
     """
-    from finsim.experiment.config import config_from_dict
     from finsim.experiment.loop import run_closed_loop
     from finsim.surrogate import resolve_forward_model
 
-    options = {k: v for k, v in point.items() if k not in AXES}
-    model_name = options.pop("forward_model", "default")
-    pid = dict(options.pop("pid", {}))
-    pid.update(kp_n_per_m=float(point["kp"]), ki_n_per_m_s=float(point["ki"]),
-               kd_n_s_per_m=float(point["kd"]))
-    config = config_from_dict(
-        {**options, "pid": pid, "seed": int(point["seed"]),
-         "searchers": (point["searcher"],), "weights": (float(point["w_t"]),)},
-        source="sweep point")
+    config, model_name = point_config(point)
     one_torch_thread()  # the sweep's parallelism is across runs
     model = resolve_forward_model(model_name, "[run] forward_model")
     s = run_closed_loop(config, point["searcher"], float(point["w_t"]), forward_model=model)
