@@ -276,8 +276,7 @@ class Objective:
         shown = "; ".join(f"{np.array2string(gaits[i], precision=4)} -> {out[i]}" for i in bad[:3])
         raise ForwardModelError(
             f"forward model {type(self.model).__name__}.{name} returned {len(bad)} non-finite "
-            f"value(s) for {len(out)} gait(s) (stroke_amp_deg, pitch_amp_deg, flap_freq_hz, "
-            f"offset_deg): {shown}{' ...' if len(bad) > 3 else ''}")
+            f"value(s) for {len(out)} gait(s) ({', '.join(gait_mod.COLUMNS)}): {shown}{' ...' if len(bad) > 3 else ''}")
 
     def is_cached(self, z) -> np.ndarray:
         """``(k,)`` bool: which normalised points ``(k, 4)`` are already evaluated (free to ask)."""

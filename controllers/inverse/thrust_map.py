@@ -60,7 +60,7 @@ import weakref
 import numpy as np
 
 from controllers.inverse.base import Searcher, check_positive
-from controllers.inverse.loss import Objective, has_power, motor_to_positive, project_z
+from controllers.inverse.loss import ForwardModelError, Objective, has_power, motor_to_positive, project_z
 from finsim import gait as gait_mod
 
 _MAP_CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
@@ -109,7 +109,14 @@ class ThrustMap:
         # Each positive-half gait once; a negative-pitch node is its twin with -T.
         gaits, twin = np.unique(pos, axis=0, return_inverse=True)
         twin = twin.reshape(-1)
-        self.thrust_n = sign * _batched(forward_model.mean_thrust_n, gaits)[twin]
+        thrust = _batched(forward_model.mean_thrust_n, gaits)
+        if not np.all(np.isfinite(thrust)):  # a NaN map would steer every search (issue 12)
+            bad = np.flatnonzero(~np.isfinite(thrust))
+            raise ForwardModelError(
+                f"forward model {type(forward_model).__name__}.mean_thrust_n returned {len(bad)} "
+                f"non-finite value(s) for {len(gaits)} gait(s) of the thrust map ({', '.join(gait_mod.COLUMNS)}"
+                f"): first {gaits[bad[0]]} -> {thrust[bad[0]]}")
+        self.thrust_n = sign * thrust[twin]
         self.n_gaits = len(gaits)
         self.grid_thrust_n = self.thrust_n[inverse.reshape(-1)].reshape(shape)
         self.grid_grad = np.stack(np.gradient(self.grid_thrust_n, *self.axes), axis=-1)
