@@ -348,10 +348,11 @@ def _load_csv(path: Path) -> TankData:
         cols[name] = vals
     for name in ("gait_id", "cycle", "sample"):
         v = cols[name]
-        if np.any(v != np.round(v)) or np.any(v < 0):
-            i = int(np.flatnonzero((v != np.round(v)) | (v < 0))[0])
+        bad = (v != np.round(v)) | (v < 0) | (v > 2**31 - 1)  # huge ids would overflow int64 casts
+        if np.any(bad):
+            i = int(np.flatnonzero(bad)[0])
             raise TankDataError(f"{path}: line {lines[i]}, column {name!r} = {v[i]:g}; expected an "
-                                "integer >= 0")
+                                f"integer in 0..{2**31 - 1}")
     gid = cols["gait_id"].astype(np.int64)
     cyc = cols["cycle"].astype(np.int64)
     smp = cols["sample"].astype(np.int64)

@@ -101,7 +101,7 @@ class ClosedLoopConfig:
                 raise ValueError(
                     f"ClosedLoopConfig: the walk starts at the vehicle's start, 0 m, which is "
                     f"outside the target range [{self.target_min_m}, {self.target_max_m}] m")
-        if isinstance(self.searchers, str) or not self.searchers:
+        if isinstance(self.searchers, str) or not isinstance(self.searchers, (tuple, list)) or not self.searchers:
             raise ValueError(f"ClosedLoopConfig.searchers = {self.searchers!r}: must be a "
                              "non-empty tuple of searcher names")
         known = known_searchers()
@@ -109,7 +109,7 @@ class ClosedLoopConfig:
             if s not in known:
                 raise ValueError(f"ClosedLoopConfig.searchers: unknown searcher {s!r}; "
                                  f"choose from {list(known)}")
-        if isinstance(self.weights, (int, float)) or not self.weights:
+        if not isinstance(self.weights, (tuple, list)) or not self.weights:
             raise ValueError(f"ClosedLoopConfig.weights = {self.weights!r}: must be a non-empty "
                              "tuple of thrust weights w_t in [0, 1]")
         for w in self.weights:
@@ -151,8 +151,12 @@ class ClosedLoopConfig:
             raise ValueError(f"ClosedLoopConfig.physics_dt_s = {self.physics_dt_s!r} s: the MuJoCo "
                              "plants need <= 0.01 s (the fin servos)")
         check_whole_steps(self.sensor_period_s, self.physics_dt_s, "ClosedLoopConfig")
-        g = gait_mod.check_gaits(np.asarray(self.initial_gait, dtype=float),
-                                 name="ClosedLoopConfig.initial_gait", attainable=True)
+        try:
+            gait_arr = np.asarray(self.initial_gait, dtype=float)
+        except (TypeError, ValueError, OverflowError):
+            raise ValueError(f"ClosedLoopConfig.initial_gait = {self.initial_gait!r}: must be 4 "
+                             f"numbers ({', '.join(gait_mod.COLUMNS)})") from None
+        g = gait_mod.check_gaits(gait_arr, name="ClosedLoopConfig.initial_gait", attainable=True)
         # Every cycle (1 / ff, ff in 0.75..2 Hz) must hold at least one sensor sample.
         if self.sensor_period_s > 1.0 / gait_mod.UPPER[2]:
             raise ValueError(

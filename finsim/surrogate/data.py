@@ -160,17 +160,25 @@ class ZScore:
         for key in ("input_mean", "input_std", "target_mean", "target_std"):
             if key not in d:
                 raise ValueError(f"normalisation: missing key {key!r}")
-        mean = np.asarray(d["input_mean"], dtype=float).reshape(-1)
-        std = np.asarray(d["input_std"], dtype=float).reshape(-1)
+        arrays = {}
+        for key in ("input_mean", "input_std"):
+            try:
+                arrays[key] = np.asarray(d[key], dtype=float).reshape(-1)
+            except (TypeError, ValueError, OverflowError):
+                raise ValueError(f"normalisation.{key} = {d[key]!r}: expected {n_features} finite "
+                                 "numbers") from None
+        mean, std = arrays["input_mean"], arrays["input_std"]
         for key, a in (("input_mean", mean), ("input_std", std)):
             if a.shape != (n_features,) or not np.all(np.isfinite(a)):
                 raise ValueError(f"normalisation.{key}: expected {n_features} finite values, got {a}")
         target = {}
         for key in ("target_mean", "target_std"):
             try:
+                if isinstance(d[key], (bool, str, bytes)):
+                    raise TypeError(key)
                 target[key] = float(d[key])
-            except (TypeError, ValueError) as exc:
-                raise ValueError(f"normalisation.{key} = {d[key]!r}: not a number") from exc
+            except (TypeError, ValueError, OverflowError):
+                raise ValueError(f"normalisation.{key} = {d[key]!r}: not a number") from None
             if not np.isfinite(target[key]):
                 raise ValueError(f"normalisation.{key} = {target[key]}: must be finite")
         tsd = target["target_std"]
