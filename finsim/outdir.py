@@ -139,8 +139,9 @@ def claim_output_dir(path: str | os.PathLike, overwrite: bool = False, resume: b
             if marker is None:
                 raise OutputDirError(
                     f"output folder {str(folder)!r} holds files finsim did not write "
-                    f"({', '.join(p.name for p in entries[:3])}{', ...' if len(entries) > 3 else ''}); "
-                    "choose a new or empty folder")
+                    f"({', '.join(p.name for p in entries[:3])}{', ...' if len(entries) > 3 else ''}; "
+                    f"finsim marks its result folders with {MARKER_NAME}, which older versions did "
+                    "not write); remove them or choose a new or empty folder")
             earlier = marker.get("command", "?")
             if resume:
                 if earlier != what:

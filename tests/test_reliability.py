@@ -9,7 +9,6 @@ from __future__ import annotations
 import errno
 import json
 import math
-import shutil
 from pathlib import Path
 
 import numpy as np
@@ -23,7 +22,6 @@ from finsim import tank_data
 from finsim.outdir import (LOCK_NAME, MARKER_NAME, OutputDirError, OutputInUseError, claim_output_dir,
                            claim_output_file)
 from finsim.surrogate import CheckpointError, load
-from finsim.surrogate import checkpoint as ckpt_mod
 from finsim.surrogate import train as train_mod
 
 DATA = Path(__file__).parent / "data" / "tank_example.csv"
