@@ -447,3 +447,17 @@ def test_synthetic_config_error_names_the_config_not_only_a_flag(tmp_path, capsy
 def test_weights_that_are_not_numbers_name_the_flag(tmp_path, capsys):
     assert cli.main(CL + ["--out", str(tmp_path / "o"), "--weights", "abc"]) == 2
     assert "--weights 'abc'" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("bad", [True, 2.5, "3", 10**12])
+def test_api_counts_are_strict_integers_with_bounds(tmp_path, bad):
+    from finsim.experiment.config import ClosedLoopConfig
+    from finsim.experiment.grid import run_grid
+    from finsim.experiment.synthetic import run_synthetic
+
+    with pytest.raises(ValueError, match="n_requests = "):
+        run_synthetic(AnalyticThrustModel(), ["mc"], [1.0], 0, bad, tmp_path / "s", show_progress=False)
+    if bad != 10**12:  # a huge worker count is legal: the pool starts at most one process per run
+        with pytest.raises(ValueError, match="workers = "):
+            run_grid(ClosedLoopConfig(plant="point-mass"), tmp_path / "g", workers=bad, show_progress=False)
+    assert not (tmp_path / "s").exists() and not (tmp_path / "g").exists()

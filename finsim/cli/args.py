@@ -88,8 +88,8 @@ def parse_names(text: str) -> tuple[str, ...]:
 
 def check_workers(workers: int) -> int:
     """``workers`` if >= 1, else ``ValueError`` naming ``--workers``."""
-    if workers < 1:
-        raise ValueError(f"--workers = {workers}: must be >= 1")
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"--workers = {workers!r}: must be an integer >= 1")
     return workers
 
 

@@ -51,6 +51,8 @@ def run_grid(config: ClosedLoopConfig, out_dir: str | os.PathLike, workers: int 
     interrupted grid keeps every row it made; the merged ``closed_loop.csv`` is
     written in (searcher, weight) order when all runs are done.
     """
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers = {workers!r}: must be an integer >= 1")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     jobs = [(s, w) for s in config.searchers for w in config.weights]

@@ -37,6 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
+from finsim.checks import check_seed
 from finsim import gait as gait_mod
 from finsim.progress import progress
 
@@ -63,8 +64,7 @@ def synthetic_requests(dt_max_n: float, n_requests: int, rng: np.random.Generato
     """
     if not (0.0 < float(dt_max_n) <= hi_n - lo_n):
         raise ValueError(f"dt_max_n = {dt_max_n!r} N; allowed 0 < dT_max <= {hi_n - lo_n:g} N")
-    if int(n_requests) < 1:
-        raise ValueError(f"n_requests = {n_requests!r}; expected an integer >= 1")
+    check_requests(n_requests)
     out = np.empty(int(n_requests))
     t = rng.uniform(lo_n, hi_n)
     out[0] = t
@@ -78,6 +78,17 @@ def synthetic_requests(dt_max_n: float, n_requests: int, rng: np.random.Generato
         t = float(np.clip(t, lo_n, hi_n))
         out[i] = t
     return out
+
+
+MAX_REQUESTS = 100_000  # requests per data set (paper: 100); a bound on the work
+
+
+def check_requests(n_requests) -> int:
+    """``n_requests`` if it is an integer in ``1..MAX_REQUESTS``, else ``ValueError`` naming it."""
+    if (isinstance(n_requests, bool) or not isinstance(n_requests, (int, np.integer))
+            or not 1 <= n_requests <= MAX_REQUESTS):
+        raise ValueError(f"n_requests = {n_requests!r}; expected an integer in 1..{MAX_REQUESTS:,}")
+    return int(n_requests)
 
 
 def datasets(seed: int, n_requests: int = 100) -> list[tuple[float, np.ndarray]]:
@@ -172,9 +183,14 @@ def run_synthetic(model, names: Sequence[str], weights: Sequence[float], seed: i
 
     Returns:
       the rows (one per request) and :func:`summarise` of them.
+
+    Raises:
+      ValueError: a seed or ``n_requests`` that is not an integer in range (named).
     """
     from controllers.inverse import make_searcher
 
+    check_seed(seed, "seed")
+    check_requests(n_requests)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     sets = datasets(seed, n_requests)
