@@ -99,6 +99,36 @@ def _entries(folder: Path) -> list[Path]:
     return sorted(p for p in folder.iterdir() if p.name not in (LOCK_NAME, MARKER_NAME))
 
 
+def _check_earlier(folder: Path, entries: list[Path], marker: dict | None, overwrite: bool,
+                   resume: bool, what: str) -> None:
+    """The policy for a folder that is not empty (see :func:`claim_output_dir`)."""
+    if resume:
+        # resume never deletes; the command checks its own files. A folder without a
+        # marker (a sweep made before finsim wrote markers) may be resumed too.
+        earlier = what if marker is None else marker.get("command", "?")
+        if earlier != what:
+            raise OutputDirError(f"--resume: {str(folder)!r} holds results of {earlier!r}, "
+                                 f"not of {what!r}")
+        return
+    if marker is None:
+        raise OutputDirError(
+            f"output folder {str(folder)!r} holds files finsim did not write "
+            f"({', '.join(p.name for p in entries[:3])}{', ...' if len(entries) > 3 else ''}; "
+            f"finsim marks its result folders with {MARKER_NAME}, which older versions did "
+            "not write); remove them or choose a new or empty folder")
+    if not overwrite:
+        raise OutputDirError(
+            f"output folder {str(folder)!r} holds the results of an earlier run "
+            f"({marker.get('command', '?')}, started {marker.get('started_utc', '?')}); pass "
+            "--overwrite to replace them" + (" or --resume to continue it" if what == "finsim sweep" else "")
+            + ", or choose another --out")
+    for p in entries:
+        if p.is_dir() and not p.is_symlink():
+            shutil.rmtree(p)
+        else:
+            p.unlink()
+
+
 @contextlib.contextmanager
 def claim_output_dir(path: str | os.PathLike, overwrite: bool = False, resume: bool = False,
                      what: str = "results") -> Iterator[Path]:
@@ -108,7 +138,8 @@ def claim_output_dir(path: str | os.PathLike, overwrite: bool = False, resume: b
       path: the folder (created with its parents if missing).
       overwrite: replace the results of an earlier finsim run in the folder: its files
         and sub-folders are deleted before the run starts.
-      resume: continue an earlier run of the same ``what`` in the folder (its files stay).
+      resume: continue an earlier run of the same ``what`` in the folder (its files stay;
+        a folder without a marker, written before finsim had them, is accepted too).
       what: the command, e.g. ``"finsim closed-loop"``; names the run in messages and in
         the marker, and ``resume`` accepts only a folder this same ``what`` wrote.
 
@@ -136,31 +167,8 @@ def claim_output_dir(path: str | os.PathLike, overwrite: bool = False, resume: b
         entries = _entries(folder)
         marker = read_marker(folder)
         if entries:
-            if marker is None:
-                raise OutputDirError(
-                    f"output folder {str(folder)!r} holds files finsim did not write "
-                    f"({', '.join(p.name for p in entries[:3])}{', ...' if len(entries) > 3 else ''}; "
-                    f"finsim marks its result folders with {MARKER_NAME}, which older versions did "
-                    "not write); remove them or choose a new or empty folder")
-            earlier = marker.get("command", "?")
-            if resume:
-                if earlier != what:
-                    raise OutputDirError(f"--resume: {str(folder)!r} holds results of "
-                                         f"{earlier!r}, not of {what!r}")
-            elif overwrite:
-                for p in entries:
-                    if p.is_dir() and not p.is_symlink():
-                        shutil.rmtree(p)
-                    else:
-                        p.unlink()
-            else:
-                raise OutputDirError(
-                    f"output folder {str(folder)!r} holds the results of an earlier "
-                    f"run ({earlier}, started {marker.get('started_utc', '?')}); pass "
-                    "--overwrite to replace them" + (" or --resume to continue it"
-                                                     if what == "finsim sweep" else "")
-                    + ", or choose another --out")
-        if not (resume and marker is not None):
+            _check_earlier(folder, entries, marker, overwrite, resume, what)
+        if marker is None or not resume:
             started = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
             (folder / MARKER_NAME).write_text(
                 json.dumps({"command": what, "pid": os.getpid(), "started_utc": started}) + "\n",

@@ -206,6 +206,14 @@ def test_resume_accepts_only_a_folder_of_the_same_command(tmp_path):
         assert (out / "closed_loop.csv").read_text() == "x\n"
 
 
+def test_resume_accepts_a_sweep_folder_from_before_markers(tmp_path):
+    (tmp_path / "results.jsonl").write_text('{"id": "a"}\n')
+    with claim_output_dir(tmp_path, resume=True, what="finsim sweep"):
+        pass
+    assert (tmp_path / "results.jsonl").read_text() == '{"id": "a"}\n'
+    assert json.loads((tmp_path / MARKER_NAME).read_text())["command"] == "finsim sweep"
+
+
 def test_a_parent_claim_lets_library_calls_write_sub_folders(tmp_path):
     # reproduce holds OUT and writes OUT/closed_loop and OUT/synthetic through the library
     from finsim.experiment.synthetic import run_synthetic
