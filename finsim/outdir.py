@@ -15,7 +15,7 @@ subcommand that writes results claims its output before any long work starts:
   written, before the work starts.
 
 Both hold a lock for as long as the ``with`` block runs: ``fcntl.flock`` on a lock file
-(``.finsim.lock`` in the folder, ``<file>.lock`` beside a file). The kernel drops the
+(``.finsim.lock`` in the folder, ``.<file>.lock`` beside a file). The kernel drops the
 lock when its holder dies, ``kill -9`` included, so a crash never leaves a folder
 locked; a second run on the same output fails at once with :class:`OutputInUseError`
 naming the holder's pid. Library functions (``run_grid``, ``run_synthetic``,
@@ -181,7 +181,7 @@ def claim_output_file(path: str | os.PathLike, what: str = "output") -> Iterator
     """Claim the single output file ``path`` for one run of ``what``; a context manager.
 
     The file may exist (its writer replaces it atomically, so a failed run leaves the
-    old file); its folder is created if missing. Yields the path, locked (``<file>.lock``)
+    old file); its folder is created if missing. Yields the path, locked (``.<file>.lock``)
     until the block ends.
 
     Raises:
@@ -202,5 +202,5 @@ def claim_output_file(path: str | os.PathLike, what: str = "output") -> Iterator
                              f"{exc.strerror or exc}") from None
     if not os.access(parent, os.W_OK | os.X_OK):
         raise OutputDirError(f"folder {str(parent)!r} of {str(file)!r} is not writable")
-    with _lock(file.with_name(file.name + ".lock"), file, what):
+    with _lock(file.with_name(f".{file.name}.lock"), file, what):
         yield file
