@@ -63,6 +63,10 @@ CSV_GAIT_COLUMNS: Final = gait_mod.COLUMNS
 CSV_REQUIRED: Final = ("gait_id", "cycle", "sample") + CSV_GAIT_COLUMNS + (
     "stroke_deg", "pitch_deg", "thrust_n")
 CSV_OPTIONAL: Final = ("power_w",)
+# Plausibility bounds of the histories, |value| <= bound: a hundred times what the fin
+# makes (~1.3 N, +-70 deg, ~2 W), so a unit slip (mN, rad*1000) or a corrupt cell
+# (1e300, finite but absurd) is refused by name instead of training a NaN model.
+PLAUSIBLE_ABS: Final = {"stroke_deg": 360.0, "pitch_deg": 360.0, "thrust_n": 1000.0, "power_w": 1.0e5}
 _ZIP_DATE: Final = (1980, 1, 1, 0, 0, 0)
 
 class TankDataError(ValueError):
@@ -172,6 +176,8 @@ def load(path) -> TankData:
       TankDataError: malformed or inconsistent contents (names file and field).
     """
     path = Path(path)
+    if path.is_dir():
+        raise IsADirectoryError(f"tank data file {path} is a folder, not a .npz or .csv file")
     if not path.is_file():
         raise FileNotFoundError(f"tank data file {path} does not exist")
     suffix = path.suffix.lower()
@@ -265,6 +271,11 @@ def _validated(path, arrays, seed, metadata) -> TankData:
         if bad.any():
             idx = tuple(int(i) for i in np.argwhere(bad)[0])
             raise TankDataError(f"{path}: {name}{list(idx)} = {a[idx]}; expected finite values")
+        bound = PLAUSIBLE_ABS.get(name)
+        if bound is not None and a.size and np.abs(a).max() > bound:
+            idx = tuple(int(i) for i in np.unravel_index(int(np.argmax(np.abs(a))), a.shape))
+            raise TankDataError(f"{path}: {name}{list(idx)} = {a[idx]:g} is not plausible; "
+                                f"expected |{name}| <= {bound:g} (tank_data.PLAUSIBLE_ABS)")
         out[name] = a
     try:
         gait_mod.check_gaits(out["gaits"])
@@ -337,10 +348,11 @@ def _load_csv(path: Path) -> TankData:
         cols[name] = vals
     for name in ("gait_id", "cycle", "sample"):
         v = cols[name]
-        if np.any(v != np.round(v)) or np.any(v < 0):
-            i = int(np.flatnonzero((v != np.round(v)) | (v < 0))[0])
+        bad = (v != np.round(v)) | (v < 0) | (v > 2**31 - 1)  # huge ids would overflow int64 casts
+        if np.any(bad):
+            i = int(np.flatnonzero(bad)[0])
             raise TankDataError(f"{path}: line {lines[i]}, column {name!r} = {v[i]:g}; expected an "
-                                "integer >= 0")
+                                f"integer in 0..{2**31 - 1}")
     gid = cols["gait_id"].astype(np.int64)
     cyc = cols["cycle"].astype(np.int64)
     smp = cols["sample"].astype(np.int64)

@@ -51,3 +51,13 @@ def test_reproduction_is_deterministic_apart_from_the_timing_columns(tmp_path, m
     for rel in ("closed_loop/closed_loop.csv", "synthetic/synthetic.csv", "synthetic/summary.csv"):
         a, b = table(outs[0] / rel), table(outs[1] / rel)
         assert len(a) > 1 and a == b, rel
+
+
+def test_reproduce_refuses_an_earlier_run_without_overwrite(tmp_path, monkeypatch):
+    monkeypatch.setenv("FINSIM_NO_PROGRESS", "1")
+    out = tmp_path / "r"
+    args = ["reproduce", "--out", str(out), "--quick", "--workers", "1", "--plant", "point-mass",
+            "--targets", "1"]
+    assert main(args) == 0
+    assert main(args) == 2  # results are never silently overwritten
+    assert main(args + ["--overwrite"]) == 0

@@ -26,7 +26,7 @@ from __future__ import annotations
 import inspect
 
 from controllers.inverse.base import Searcher
-from controllers.inverse.loss import MAX_TARGET_N, Objective, SearchResult
+from controllers.inverse.loss import MAX_TARGET_N, ForwardModelError, Objective, SearchResult
 from controllers.inverse.monte_carlo import MonteCarloSearcher
 from controllers.inverse.pattern import GeneralizedPatternSearcher, PatternSearcher
 from controllers.inverse.peers import PymooPatternSearcher, ScipySearcher
@@ -77,5 +77,6 @@ _CLASSES = {"mc": (MonteCarloSearcher, {}), "hjps": (PatternSearcher, {}),
             "pymoo-ps": (PymooPatternSearcher, {})}
 
 
-__all__ = ["make_searcher", "option_names", "SearchResult", "Objective", "Searcher", "SEARCHERS",
+__all__ = ["make_searcher", "option_names", "ForwardModelError", "SearchResult", "Objective", "Searcher",
+           "SEARCHERS",
            "PAPER_SEARCHERS", "OWN_SEARCHERS", "PEER_SEARCHERS", "MAX_TARGET_N"]

@@ -8,6 +8,7 @@ from pathlib import Path
 from finsim.checks import check_seed
 from finsim.cli import args as args_mod
 from finsim.experiment.config import DEFAULT_SEARCHERS, DEFAULT_WEIGHTS, ClosedLoopConfig
+from finsim.outdir import claim_output_dir
 from finsim.threads import one_torch_thread
 
 
@@ -24,6 +25,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="closed-loop flapping cycles per target (paper: 15)")
     parser.add_argument("--synthetic-requests", type=int, default=None,
                         help="requests per synthetic data set (paper: 100)")
+    args_mod.add_overwrite_argument(parser)
     parser.add_argument("--quick", action="store_true",
                         help="tiny sizes for a smoke test (not the paper's experiment)")
 
@@ -54,8 +56,9 @@ def run(args: argparse.Namespace) -> int:
         + ([f"--cycles-per-target {args.cycles_per_target}"] if args.cycles_per_target is not None else [])
         + ([f"--synthetic-requests {args.synthetic_requests}"] if args.synthetic_requests is not None else [])
         + (["--quick"] if args.quick else []))
-    res = reproduce(config, Path(args.out), args.workers, n_requests, quick=args.quick,
-                    out_label=args.out, command=command)
+    with claim_output_dir(args.out, overwrite=args.overwrite, what="finsim reproduce") as out:
+        res = reproduce(config, Path(out), args.workers, n_requests, quick=args.quick,
+                        out_label=args.out, command=command)
     steps, wall_cl, sim = res["physics_steps"], res["closed_loop_wall_s"], res["sim_time_s"]
     print(res["timing_md"])
     print(f"closed loop: {steps:,} physics steps, {steps / wall_cl:,.0f} steps/s, "

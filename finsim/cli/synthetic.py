@@ -8,6 +8,7 @@ from pathlib import Path
 from finsim.checks import check_seed
 from finsim.cli import args as args_mod
 from finsim.cli import config as cliconfig
+from finsim.outdir import claim_output_dir
 from finsim.experiment.synthetic import THRUST_WEIGHTS, format_summary, run_synthetic
 from finsim.surrogate import resolve_forward_model
 from finsim.threads import set_torch_threads
@@ -51,6 +52,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     args_mod.add_seed_argument(parser, what="the request sequences and the Monte Carlo samples")
     args_mod.add_out_argument(parser, default="results/synthetic",
                              what="output folder for synthetic.csv, summary.csv and fig5_synthetic.png")
+    args_mod.add_overwrite_argument(parser)
     cliconfig.add_config_defaults(parser, cli_defaults())
 
 
@@ -71,18 +73,18 @@ def run(args: argparse.Namespace) -> int:
 
     args = options(args)
     seed = check_seed(args.seed)
-    names = _parse_list(args.searchers, "--searchers")
+    names = _parse_list(args.searchers, "searchers (--searchers or --config)")
     for n in names:
         if n not in SEARCHERS:
-            raise ValueError(f"--searchers: unknown searcher {n!r}; choose from {', '.join(SEARCHERS)}")
+            raise ValueError(f"searchers (--searchers or --config): unknown searcher {n!r}; choose from {', '.join(SEARCHERS)}")
     weights = []
-    for w in _parse_list(args.weights, "--weights"):
+    for w in _parse_list(args.weights, "weights (--weights or --config)"):
         try:
             wt = float(w)
         except ValueError as exc:
-            raise ValueError(f"--weights: {w!r} is not a number") from exc
+            raise ValueError(f"weights (--weights or --config): {w!r} is not a number") from exc
         if not 0.0 <= wt <= 1.0:
-            raise ValueError(f"--weights: w_t = {wt:g} is outside [0, 1]")
+            raise ValueError(f"weights (--weights or --config): w_t = {wt:g} is outside [0, 1]")
         weights.append(wt)
     if args.n_requests < 1:
         raise ValueError(f"--n-requests = {args.n_requests}; expected >= 1")
@@ -90,9 +92,9 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--threads = {args.threads}; expected >= 1")
     if args.model != "analytic":
         set_torch_threads(args.threads)
-    model = resolve_forward_model(args.model, "--model")
-    out = Path(args.out)
-    rows, summary = run_synthetic(model, names, weights, seed, args.n_requests, out)
+    with claim_output_dir(args.out, overwrite=args.overwrite, what="finsim synthetic") as out:
+        model = resolve_forward_model(args.model, "--model")
+        rows, summary = run_synthetic(model, names, weights, seed, args.n_requests, out)
     print(f"model: {args.model}; {len(rows)} requests; CSV {out / 'synthetic.csv'}; figure {out / 'fig5_synthetic.png'}")
     print(format_summary(summary))
     return 0

@@ -15,16 +15,18 @@ from typing import Any, Final
 import numpy as np
 
 from controllers.estimation import KalmanConfig
-from controllers.inverse import SEARCHERS, option_names
+from controllers.inverse import MAX_TARGET_N, SEARCHERS, option_names
 from controllers.inverse.loss import REVERSAL_PRICINGS
 from controllers.pid import PIDConfig
 from finsim import gait as gait_mod
-from finsim.checks import check_int, is_number, load_toml
+from finsim.checks import check_int, check_seed, is_number, load_toml
 from finsim.experiment.targets import TARGET_MODES, random_targets_m
 from finsim.plant import PLANTS, SurgeParameters, check_whole_steps
 
 DEFAULT_SEARCHERS: Final = ("mc", "hjps", "gps", "map")  # the paper's three and finsim's own
 DEFAULT_WEIGHTS: Final = (0.9, 0.95, 1.0)
+MAX_TARGETS: Final = 100_000  # targets of one run (paper: 100); a bound on the work and the memory
+MAX_CYCLES_PER_TARGET: Final = 10_000  # flapping cycles per target (paper: 15)
 
 
 def known_searchers() -> tuple[str, ...]:
@@ -69,9 +71,16 @@ class ClosedLoopConfig:
     reversal_pricing: str = "motor"
 
     def __post_init__(self):
-        check_int(self.seed, "ClosedLoopConfig.seed", 0)
+        check_seed(self.seed, "ClosedLoopConfig.seed")
         check_int(self.n_targets, "ClosedLoopConfig.n_targets", 1)
         check_int(self.cycles_per_target, "ClosedLoopConfig.cycles_per_target", 1)
+        for name, bound in (("n_targets", MAX_TARGETS), ("cycles_per_target", MAX_CYCLES_PER_TARGET)):
+            if getattr(self, name) > bound:
+                raise ValueError(f"ClosedLoopConfig.{name} = {getattr(self, name)!r}: at most {bound:,} "
+                                 f"(experiment.config.MAX_{'TARGETS' if name == 'n_targets' else 'CYCLES_PER_TARGET'})")
+        if not isinstance(self.kalman_uses_thrust, (bool, np.bool_)):
+            raise ValueError(f"ClosedLoopConfig.kalman_uses_thrust = {self.kalman_uses_thrust!r}: "
+                             "must be true or false")
         for name in ("target_min_m", "target_max_m"):
             v = getattr(self, name)
             if not (is_number(v) and math.isfinite(v)):
@@ -99,7 +108,7 @@ class ClosedLoopConfig:
                 raise ValueError(
                     f"ClosedLoopConfig: the walk starts at the vehicle's start, 0 m, which is "
                     f"outside the target range [{self.target_min_m}, {self.target_max_m}] m")
-        if isinstance(self.searchers, str) or not self.searchers:
+        if isinstance(self.searchers, str) or not isinstance(self.searchers, (tuple, list)) or not self.searchers:
             raise ValueError(f"ClosedLoopConfig.searchers = {self.searchers!r}: must be a "
                              "non-empty tuple of searcher names")
         known = known_searchers()
@@ -107,7 +116,7 @@ class ClosedLoopConfig:
             if s not in known:
                 raise ValueError(f"ClosedLoopConfig.searchers: unknown searcher {s!r}; "
                                  f"choose from {list(known)}")
-        if isinstance(self.weights, (int, float)) or not self.weights:
+        if not isinstance(self.weights, (tuple, list)) or not self.weights:
             raise ValueError(f"ClosedLoopConfig.weights = {self.weights!r}: must be a non-empty "
                              "tuple of thrust weights w_t in [0, 1]")
         for w in self.weights:
@@ -127,6 +136,11 @@ class ClosedLoopConfig:
                              f"choose from {list(PLANTS)}")
         if not isinstance(self.pid, PIDConfig):
             raise ValueError(f"ClosedLoopConfig.pid must be a PIDConfig, got {type(self.pid).__name__}")
+        for name in ("output_min_n", "output_max_n"):  # the PID's request goes to the searchers
+            v = getattr(self.pid, name)
+            if abs(v) > MAX_TARGET_N:
+                raise ValueError(f"ClosedLoopConfig: [pid] {name} = {v!r} N is outside the searchers' "
+                                 f"range |T| <= {MAX_TARGET_N:g} N (controllers.inverse.MAX_TARGET_N)")
         if not isinstance(self.kalman, KalmanConfig):
             raise ValueError(f"ClosedLoopConfig.kalman must be a KalmanConfig, got {type(self.kalman).__name__}")
         if not isinstance(self.vehicle, SurgeParameters):
@@ -144,8 +158,12 @@ class ClosedLoopConfig:
             raise ValueError(f"ClosedLoopConfig.physics_dt_s = {self.physics_dt_s!r} s: the MuJoCo "
                              "plants need <= 0.01 s (the fin servos)")
         check_whole_steps(self.sensor_period_s, self.physics_dt_s, "ClosedLoopConfig")
-        g = gait_mod.check_gaits(np.asarray(self.initial_gait, dtype=float),
-                                 name="ClosedLoopConfig.initial_gait", attainable=True)
+        try:
+            gait_arr = np.asarray(self.initial_gait, dtype=float)
+        except (TypeError, ValueError, OverflowError):
+            raise ValueError(f"ClosedLoopConfig.initial_gait = {self.initial_gait!r}: must be 4 "
+                             f"numbers ({', '.join(gait_mod.COLUMNS)})") from None
+        g = gait_mod.check_gaits(gait_arr, name="ClosedLoopConfig.initial_gait", attainable=True)
         # Every cycle (1 / ff, ff in 0.75..2 Hz) must hold at least one sensor sample.
         if self.sensor_period_s > 1.0 / gait_mod.UPPER[2]:
             raise ValueError(
@@ -228,6 +246,10 @@ def config_from_dict(data: dict[str, Any], source: str | os.PathLike | None = No
         inner = data.pop("closed_loop")
         if not isinstance(inner, dict):
             raise ValueError(f"{where}: [closed_loop] must be a table")
+        both = sorted(set(inner) & set(data))
+        if both:
+            raise ValueError(f"{where}: {both} set both at the top level and in [closed_loop]; "
+                             "set each key once")
         data.update(inner)
     base = ClosedLoopConfig() if base is None else base
     changes: dict[str, Any] = {}
