@@ -13,7 +13,8 @@ Figure numbers are the paper's.
 5. The same closed loop on the blade-element plant (the LSTM searches, the physics
    flies: model mismatch), when the main plant is the surrogate.
 6. Sensitivity of the ordering to the Monte Carlo radius (the paper's one unitless
-   constant): MC at a third and three times ``radius_steps_per_n``.
+   constant): MC at a third and three times ``radius_steps_per_n``; and to the pricing
+   of a reversal: the loop again with ``reversal_pricing = "free-turn"``.
 7. Latency: the recorded requests of step 4 replayed per searcher in this process, one
    thread, nothing else of finsim running (:mod:`finsim.experiment.latency`): the
    worst-case times of the report. The parallel passes report throughput only.
@@ -40,7 +41,7 @@ import numpy as np
 from finsim.experiment import latency as latency_mod
 from finsim.experiment.config import ClosedLoopConfig
 from finsim.experiment.grid import run_file_name, run_grid
-from finsim.experiment.report import PAPER_TABLE3, table3, write_outputs
+from finsim.experiment.report import PAPER_TABLE3, table3, table3_markdown, write_outputs
 from finsim.progress import progress
 
 MC_RADIUS_FACTORS = (1.0 / 3.0, 3.0)  # step 6: MC radius x these, beside the default
@@ -141,7 +142,8 @@ def reproduce(config: ClosedLoopConfig, out: str | os.PathLike, workers: int, n_
     t_all = time.perf_counter()
     second_plant = "blade-element" if config.plant == "surrogate" else None
     mc_sweep = "mc" in config.searchers and not quick
-    n_stages = 5 + (second_plant is not None) + mc_sweep
+    free_turn = not quick and config.reversal_pricing == "motor"
+    n_stages = 5 + (second_plant is not None) + mc_sweep + free_turn
 
     # 1. Tank data and Figure 3.
     from finsim import tank as tank_mod
@@ -247,6 +249,24 @@ def reproduce(config: ClosedLoopConfig, out: str | os.PathLike, workers: int, n_
         sections.append("## Sensitivity to the Monte Carlo radius\n\nMC rerun with the radius per "
                         "newton of thrust gap at a third and three times the default; HJPS and "
                         "GPS as in Table 3.\n\n" + "\n".join(lines) + "\n")
+
+    # 6b. The paper's symmetry read literally: the fin turns round for free.
+    if free_turn:
+        k += 1
+        _stage(log, k, n_stages, "closed loop, free fin turn (reversal pricing 'free-turn')")
+        t0 = time.perf_counter()
+        cfg4 = dataclasses.replace(config, reversal_pricing="free-turn")
+        s4 = run_grid(cfg4, out / "closed_loop_free_turn", workers=workers, forward_model=forward_model)
+        timings["closed loop, free fin turn"] = time.perf_counter() - t0
+        sections.append("## Sensitivity to the reversal pricing: the fin turns for free
+
+"
+                        "The same closed loop with `reversal_pricing = \"free-turn\"`: a change of "
+                        "thrust sign costs no kinematic loss for the fin's turn, as the paper's "
+                        "symmetry implies if read literally (finsim's default prices the pitch "
+                        "flip, docs/inverse.md). Files in `closed_loop_free_turn/`.\n\n"
+                        + table3_markdown(s4) + "\n\nOrdering of the paper's searchers: "
+                        + _ordering(s4) + ".\n")
 
     # 7. Latency, alone.
     k += 1
