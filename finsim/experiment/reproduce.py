@@ -258,9 +258,7 @@ def reproduce(config: ClosedLoopConfig, out: str | os.PathLike, workers: int, n_
         cfg4 = dataclasses.replace(config, reversal_pricing="free-turn")
         s4 = run_grid(cfg4, out / "closed_loop_free_turn", workers=workers, forward_model=forward_model)
         timings["closed loop, free fin turn"] = time.perf_counter() - t0
-        sections.append("## Sensitivity to the reversal pricing: the fin turns for free
-
-"
+        sections.append("## Sensitivity to the reversal pricing: the fin turns for free\n\n"
                         "The same closed loop with `reversal_pricing = \"free-turn\"`: a change of "
                         "thrust sign costs no kinematic loss for the fin's turn, as the paper's "
                         "symmetry implies if read literally (finsim's default prices the pitch "
