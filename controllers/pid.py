@@ -11,7 +11,7 @@ no anti-windup scheme and no derivative filter; finsim's choices:
   follows the gait frequency, so it is passed to every :meth:`PID.update`.
 * **Derivative on measurement.** The derivative term is ``-kd * d(position)/dt``, not
   ``kd * d(error)/dt``, so a step in the target does not kick the output. When the
-  caller has a velocity estimate (the Kalman filter's, :mod:`controllers.estimation`)
+  caller has a velocity estimate (the Kalman filter's, :mod:`finsim.controllers.estimation`)
   it passes it and the PID uses it; otherwise it differences the position and
   smooths the difference with a first-order low-pass of time constant
   ``derivative_tau_s``.

@@ -4,11 +4,40 @@ Data flows one way, one module per step:
 gait (:mod:`finsim.gait`) -> motor histories (:mod:`finsim.motor`) -> hydrodynamics
 (:mod:`finsim.hydro`, :mod:`finsim.tank`) or surrogate (:mod:`finsim.surrogate`) ->
 thrust -> plant (:mod:`finsim.plant`: the MuJoCo vehicle or a point mass) -> sensors ->
-estimator and PID (:mod:`controllers`) -> thrust request -> inverse model
-(:mod:`controllers.inverse`) -> next gait.
+estimator and PID (:mod:`finsim.controllers`) -> thrust request -> inverse model
+(:mod:`finsim.controllers.inverse`) -> next gait.
 
 The experiments that run the loop are :mod:`finsim.experiment`; the ``finsim`` command is
 :mod:`finsim.cli`. ``docs/architecture.md`` lists every module and what it may import.
 """
 
-__version__ = "0.1.0"
+import importlib.abc
+import importlib.util
+import sys
+from pathlib import Path
+
+__version__ = "0.1.0"  # the one version source (pyproject.toml reads it: dynamic = ["version"])
+
+# The repository keeps the controllers at its top level (controllers/, the project's
+# layout); an installed finsim ships them as finsim.controllers (pyproject.toml's
+# package-dir), and so does an editable install. A source checkout run with
+# PYTHONPATH=<repo> has neither: this finder maps finsim.controllers onto the top-level
+# folder, and only when that folder sits beside the package, so the name is the same
+# however finsim is run.
+_SOURCE_CONTROLLERS = Path(__file__).resolve().parent.parent / "controllers"
+
+
+class _SourceTreeFinder(importlib.abc.MetaPathFinder):
+    """Finds ``finsim.controllers`` (and below) in a source checkout's ``controllers/``."""
+
+    def find_spec(self, fullname, path=None, target=None):
+        if fullname != "finsim.controllers":
+            return None  # its submodules are found through its __path__
+        return importlib.util.spec_from_file_location(
+            fullname, _SOURCE_CONTROLLERS / "__init__.py",
+            submodule_search_locations=[str(_SOURCE_CONTROLLERS)])
+
+
+if (_SOURCE_CONTROLLERS / "__init__.py").is_file() and not any(
+        isinstance(f, _SourceTreeFinder) for f in sys.meta_path):
+    sys.meta_path.append(_SourceTreeFinder())

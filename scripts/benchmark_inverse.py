@@ -29,7 +29,7 @@ from finsim.threads import one_torch_thread
 
 
 def main(argv=None) -> int:
-    from controllers.inverse import SEARCHERS, make_searcher
+    from finsim.controllers.inverse import SEARCHERS, make_searcher
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--model", default="lstm", help="lstm | dnn | analytic | checkpoint PATH")

@@ -18,7 +18,7 @@ import sys
 
 import numpy as np
 
-from controllers.pid import PIDConfig
+from finsim.controllers.pid import PIDConfig
 from finsim import experiment as cl
 
 FREQ_HZ = 1.5

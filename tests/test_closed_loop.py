@@ -8,7 +8,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from controllers.pid import PIDConfig
+from finsim.controllers.pid import PIDConfig
 from finsim import experiment as cl
 from finsim.experiment.sweep import closed_loop_point
 from finsim.forward import SymmetricForwardModel

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from controllers.estimation import KalmanConfig, PositionKalman, process_noise, steady_state_gain, transition
+from finsim.controllers.estimation import KalmanConfig, PositionKalman, process_noise, steady_state_gain, transition
 
 
 def test_zero_process_noise_equals_least_squares_line():

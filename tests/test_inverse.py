@@ -7,9 +7,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from controllers.inverse import SEARCHERS, make_searcher
-from controllers.inverse.loss import Objective
-from controllers.inverse.monte_carlo import uniform_ball
+from finsim.controllers.inverse import SEARCHERS, make_searcher
+from finsim.controllers.inverse.loss import Objective
+from finsim.controllers.inverse.monte_carlo import uniform_ball
 from finsim import gait as gait_mod
 
 

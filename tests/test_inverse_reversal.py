@@ -11,8 +11,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controllers.inverse import make_searcher
-from controllers.inverse.loss import Objective
+from finsim.controllers.inverse import make_searcher
+from finsim.controllers.inverse.loss import Objective
 from finsim import gait as gait_mod
 from test_inverse import SurfaceModel, true_thrust
 
@@ -95,7 +95,7 @@ def test_gps_leaves_the_zero_amplitude_corner_where_hjps_stays():
 
 
 def test_reversal_start_is_the_pitch_flip_when_its_loss_is_lower():
-    from controllers.inverse.base import choose_start
+    from finsim.controllers.inverse.base import choose_start
 
     obj = Objective(SurfaceModel(), -1.2, FULL, 0.95, 0.05)
     choose_start(obj)

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from controllers.pid import DEFAULT_GAINS, PID, PIDConfig
+from finsim.controllers.pid import DEFAULT_GAINS, PID, PIDConfig
 
 MASS_KG = 6.0  # point mass of the test plant (includes added mass), kg
 DRAG_LIN_N_S_M = 0.5  # linear drag, N/(m/s)

@@ -147,7 +147,7 @@ def test_searchers_give_the_same_gaits_and_losses_with_the_kernel(shipped, monke
     paths moves these losses by up to 4e-7 too.) MC and map pick among near-ties and can
     pick another gait on any float change, so they are not compared gait for gait.
     """
-    from controllers.inverse import make_searcher
+    from finsim.controllers.inverse import make_searcher
 
     with_kernel = shipped.with_backend("fused")
     monkeypatch.setattr(fused, "available", lambda: False)

@@ -25,12 +25,12 @@ from __future__ import annotations
 
 import inspect
 
-from controllers.inverse.base import Searcher
-from controllers.inverse.loss import MAX_TARGET_N, Objective, SearchResult
-from controllers.inverse.monte_carlo import MonteCarloSearcher
-from controllers.inverse.pattern import GeneralizedPatternSearcher, PatternSearcher
-from controllers.inverse.peers import PymooPatternSearcher, ScipySearcher
-from controllers.inverse.thrust_map import ThrustMapSearcher
+from finsim.controllers.inverse.base import Searcher
+from finsim.controllers.inverse.loss import MAX_TARGET_N, Objective, SearchResult
+from finsim.controllers.inverse.monte_carlo import MonteCarloSearcher
+from finsim.controllers.inverse.pattern import GeneralizedPatternSearcher, PatternSearcher
+from finsim.controllers.inverse.peers import PymooPatternSearcher, ScipySearcher
+from finsim.controllers.inverse.thrust_map import ThrustMapSearcher
 
 PAPER_SEARCHERS = ("mc", "hjps", "gps")
 OWN_SEARCHERS = ("map",)

@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 
-from controllers.inverse.loss import Objective, SearchResult
+from finsim.controllers.inverse.loss import Objective, SearchResult
 from finsim import gait as gait_mod
 
 
@@ -37,7 +37,7 @@ class Searcher:
     """Base of every searcher: ``search(target_thrust_n, current_gait, w_t, w_k, w_e, rng)``.
 
     Subclasses implement ``_run(objective, rng) -> (z_best (4,), n_iterations)`` in
-    normalised motor space (see :class:`controllers.inverse.loss.Objective`: one box for
+    normalised motor space (see :class:`finsim.controllers.inverse.loss.Objective`: one box for
     both thrust signs, the pitch sign carrying the sign); the base validates the inputs
     and guarantees that the answer is never worse than the start (the projected current
     motor command), which is always evaluated.

@@ -26,8 +26,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from controllers.inverse.base import Searcher, check_positive
-from controllers.inverse.loss import Objective, project_z
+from finsim.controllers.inverse.base import Searcher, check_positive
+from finsim.controllers.inverse.loss import Objective, project_z
 
 
 def uniform_ball(rng: np.random.Generator, n: int, dim: int, radius: float) -> np.ndarray:

@@ -38,8 +38,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from controllers.inverse.base import Searcher, check_positive
-from controllers.inverse.loss import Objective, project_z
+from finsim.controllers.inverse.base import Searcher, check_positive
+from finsim.controllers.inverse.loss import Objective, project_z
 
 _IMPROVE = 1e-12  # a move must lower the loss by more than this
 

@@ -2,7 +2,7 @@
 
 Step of the data flow: thrust request -> **inverse model** -> next gait.
 
-They minimise the same :class:`~controllers.inverse.loss.Objective` in normalised
+They minimise the same :class:`~finsim.controllers.inverse.loss.Objective` in normalised
 motor space, from the projected current gait, under the same evaluation budget
 ``max_evals`` (default 200 distinct gaits, above GPS's worst case on the synthetic
 benchmark). They are generic optimisers without a domain of this shape, so finsim
@@ -20,8 +20,8 @@ from __future__ import annotations
 import numpy as np
 import scipy.optimize
 
-from controllers.inverse.base import Searcher, check_positive
-from controllers.inverse.loss import Objective, project_z
+from finsim.controllers.inverse.base import Searcher, check_positive
+from finsim.controllers.inverse.loss import Objective, project_z
 from finsim import gait as gait_mod
 
 

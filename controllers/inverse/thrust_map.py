@@ -59,8 +59,8 @@ import weakref
 
 import numpy as np
 
-from controllers.inverse.base import Searcher, check_positive
-from controllers.inverse.loss import Objective, has_power, motor_to_positive, project_z
+from finsim.controllers.inverse.base import Searcher, check_positive
+from finsim.controllers.inverse.loss import Objective, has_power, motor_to_positive, project_z
 from finsim import gait as gait_mod
 
 _MAP_CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
@@ -158,7 +158,7 @@ class ThrustMapSearcher(Searcher):
     Options: ``map_spacing_steps`` (1.0), ``n_starts`` (3), ``n_nearest`` (1),
     ``thrust_tol_n`` (0.02 N, for the nearest thrust-matching starts), ``keep`` (2),
     ``max_iterations`` (6), ``tol_n`` (1e-4 N), plus the common options of
-    :class:`~controllers.inverse.base.Searcher`. The map is built at construction
+    :class:`~finsim.controllers.inverse.base.Searcher`. The map is built at construction
     (cached per forward model).
     """
 

@@ -19,7 +19,7 @@ def cli_defaults() -> dict:
     In the file ``searchers`` and ``weights`` may be TOML lists (``weights = [0.9, 1.0]``)
     or the comma-separated strings the flags take.
     """
-    from controllers.inverse import SEARCHERS
+    from finsim.controllers.inverse import SEARCHERS
 
     return {"model": "lstm", "searchers": ",".join(SEARCHERS),
             "weights": ",".join(str(w) for w in THRUST_WEIGHTS), "n_requests": 100,
@@ -34,7 +34,7 @@ def _cli_getters():
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from controllers.inverse import SEARCHERS
+    from finsim.controllers.inverse import SEARCHERS
 
     args_mod.add_config_argument(parser, what="defaults for the flags below (keys as the flags, "
                                 "_ for -; searchers and weights may be lists)")
@@ -67,7 +67,7 @@ def _parse_list(text: str, name: str) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from controllers.inverse import SEARCHERS
+    from finsim.controllers.inverse import SEARCHERS
 
     args = options(args)
     seed = check_seed(args.seed)

@@ -14,9 +14,9 @@ from typing import Any, Final
 
 import numpy as np
 
-from controllers.estimation import KalmanConfig
-from controllers.inverse import SEARCHERS
-from controllers.pid import PIDConfig
+from finsim.controllers.estimation import KalmanConfig
+from finsim.controllers.inverse import SEARCHERS
+from finsim.controllers.pid import PIDConfig
 from finsim import gait as gait_mod
 from finsim.checks import check_int, is_number, load_toml
 from finsim.experiment.targets import TARGET_MODES, random_targets_m
@@ -27,7 +27,7 @@ DEFAULT_WEIGHTS: Final = (0.9, 0.95, 1.0)
 
 
 def known_searchers() -> tuple[str, ...]:
-    """Names ``controllers.inverse.make_searcher`` accepts."""
+    """Names ``finsim.controllers.inverse.make_searcher`` accepts."""
     return tuple(SEARCHERS)
 
 

@@ -1,8 +1,8 @@
 """The closed-loop experiment: PID position control over 100 random targets.
 
 Step of the data flow: the whole loop, once per flapping cycle:
-noisy position samples -> Kalman filter (:mod:`controllers.estimation`) -> PID
-(:mod:`controllers.pid`) -> thrust request -> inverse search (:mod:`controllers.inverse`)
+noisy position samples -> Kalman filter (:mod:`finsim.controllers.estimation`) -> PID
+(:mod:`finsim.controllers.pid`) -> thrust request -> inverse search (:mod:`finsim.controllers.inverse`)
 from the current gait -> plant step with the new gait (one flapping cycle).
 
 The paper (Results, Figure 5, Table 3) runs a PID on the vehicle's position over 100
@@ -63,8 +63,8 @@ from typing import Any, Final
 
 import numpy as np
 
-from controllers.estimation import PositionKalman
-from controllers.pid import PID
+from finsim.controllers.estimation import PositionKalman
+from finsim.controllers.pid import PID
 from finsim.checks import is_number
 from finsim.experiment.config import ClosedLoopConfig, known_searchers
 
@@ -155,7 +155,7 @@ def iter_closed_loop(config: ClosedLoopConfig, searcher: str, w_t: float, forwar
     if plant is None:
         plant = make_plant(config, forward_model, sensor_rng)
     if searcher_obj is None:
-        from controllers.inverse import make_searcher
+        from finsim.controllers.inverse import make_searcher
 
         searcher_obj = make_searcher(searcher, forward_model)
     # One untimed warm-up call (its own rng): lazy set-up of a searcher (a thrust map,

@@ -165,7 +165,7 @@ def run_synthetic(model, names: Sequence[str], weights: Sequence[float], seed: i
 
     Args:
       model: the searchers' forward model (``mean_thrust_n(gaits) -> (n,)``).
-      names: searcher names (``controllers.inverse.SEARCHERS``).
+      names: searcher names (``finsim.controllers.inverse.SEARCHERS``).
       weights: thrust weights ``w_t`` in [0, 1] (``w_k = 1 - w_t``).
       seed: seed of the request sequences and the Monte Carlo samples.
       n_requests: requests per data set.
@@ -173,7 +173,7 @@ def run_synthetic(model, names: Sequence[str], weights: Sequence[float], seed: i
     Returns:
       the rows (one per request) and :func:`summarise` of them.
     """
-    from controllers.inverse import make_searcher
+    from finsim.controllers.inverse import make_searcher
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

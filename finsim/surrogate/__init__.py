@@ -71,7 +71,7 @@ def resolve_forward_model(spec: str, name: str = "forward model"):
     Args:
       spec: ``"lstm"`` or ``"default"`` (the shipped LSTM, :func:`load_default`),
         ``"dnn"`` (:func:`load_default_dnn`), ``"analytic"`` (the toy surface of
-        :mod:`controllers.inverse.analytic`, for quick screening and tests),
+        :mod:`finsim.controllers.inverse.analytic`, for quick screening and tests),
         ``"module:factory"`` (a callable returning a forward model) or the path of a
         checkpoint file (:func:`load`).
       name: how the caller spells the setting (``"--model"``, ``"[run] forward_model"``),
@@ -88,7 +88,7 @@ def resolve_forward_model(spec: str, name: str = "forward model"):
     if spec == "dnn":
         return load_default_dnn()
     if spec == "analytic":
-        from controllers.inverse.analytic import AnalyticThrustModel
+        from finsim.controllers.inverse.analytic import AnalyticThrustModel
 
         return AnalyticThrustModel()
     if spec.count(":") == 1 and not Path(spec).is_file():
