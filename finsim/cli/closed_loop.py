@@ -19,7 +19,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     args_mod.add_seed_argument(parser, what="the targets, the sensor noise and the searchers")
     args_mod.add_out_argument(parser, "results/closed_loop", what="output folder for CSVs, table, PNGs")
     args_mod.add_config_argument(parser, what="closed-loop settings ([pid], [kalman], [vehicle] tables)")
-    args_mod.add_searchers_argument(parser, "comma-separated searcher names (default: mc,hjps,gps)")
+    args_mod.add_searchers_argument(parser, f"comma-separated searcher names (default: {','.join(DEFAULT_SEARCHERS)})")
     parser.add_argument("--weights", default=None,
                         help="comma-separated thrust weights w_t in [0, 1], dimensionless (w_k = 1 - w_t)")
     args_mod.add_plant_argument(parser, None, "plant: MuJoCo with surrogate thrust, MuJoCo with "
