@@ -39,12 +39,17 @@ class RenderBackendError(RuntimeError):
 
 
 def default_backend() -> str:
-    """``MUJOCO_GL`` if set, else ``glfw`` with a display, else ``osmesa``."""
+    """``MUJOCO_GL`` if set, else ``glfw`` with a display, else the headless backend the
+    machine has: ``osmesa`` when libOSMesa is present, else ``egl`` when libEGL is, else
+    ``osmesa`` (whose check then says what to install). The same order as
+    :func:`set_default_backend`."""
     env = os.environ.get("MUJOCO_GL", "").strip().lower()
     if env in GL_BACKENDS:
         return env
     if os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"):
         return "glfw"
+    if ctypes.util.find_library("OSMesa") is None and ctypes.util.find_library("EGL") is not None:
+        return "egl"
     return "osmesa"
 
 

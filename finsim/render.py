@@ -160,16 +160,23 @@ def record_run(config, searcher: str, w_t: float, seconds: float, forward_model=
     plant = _RecordingPlant(make_plant(config, forward_model, sensor_rng))
     rows = []
     n_max = config.n_targets * config.cycles_per_target
-    bar = progress(total=n_max, desc="closed loop", unit="cycle") \
+    # The bar counts simulated seconds, not cycles: the run stops at ``seconds``, usually
+    # long before its n_max cycles, and a cycle's duration depends on its gait.
+    bar = progress(total=float(seconds), desc="closed loop", unit="sim s") \
         if show_progress else None
+    t_done = 0.0
     for row in iter_closed_loop(config, searcher, w_t, forward_model=forward_model,
                                             plant=plant):
         rows.append(row)
         if bar is not None:
-            bar.update(1)
+            t_now = min(float(plant.times[-1]), float(seconds))
+            bar.update(t_now - t_done)
+            t_done = t_now
         if plant.times[-1] >= seconds:
             break
     if bar is not None:
+        bar.total = bar.n  # ends at 100 % also when the cycles ran out before ``seconds``
+        bar.refresh()
         bar.close()
     return Recording(
         boundary_time_s=np.array(plant.times),

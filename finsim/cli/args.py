@@ -14,6 +14,7 @@ also in the flag name (``--seconds``, ``--kp-n-per-m``).
 from __future__ import annotations
 
 import argparse
+import os
 from pathlib import Path
 
 # --------------------------------------------------------------------------- flags
@@ -57,9 +58,34 @@ def add_plant_argument(parser: argparse.ArgumentParser, default: str | None, hel
 
 def add_workers_argument(parser: argparse.ArgumentParser, help_text: str) -> None:
     """Add ``--workers N`` (``args.workers``; default 2, or 1 on a one-core machine)."""
-    import os
-
     parser.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1), help=help_text)
+
+
+WORKER_MEMORY_GB = 0.6  # resident memory of one closed-loop worker process (torch + MuJoCo), GB
+
+
+def available_memory_gb() -> float | None:
+    """Memory available to new processes, GB (Linux ``MemAvailable``), or None if unknown."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) / 1024 ** 2  # kB -> GB
+    except OSError:
+        pass
+    return None
+
+
+def default_workers(memory_per_worker_gb: float = WORKER_MEMORY_GB) -> int:
+    """Worker processes the machine can hold: its usable cores, and no more than its
+    available memory over ``memory_per_worker_gb``; at least 1."""
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        cores = os.cpu_count() or 1
+    mem = available_memory_gb()
+    by_memory = cores if mem is None else int(mem // memory_per_worker_gb)
+    return max(1, min(cores, by_memory))
 
 
 def parse_names(text: str) -> tuple[str, ...]:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
+import os
 import sys
 from pathlib import Path
 from typing import Any
@@ -32,7 +33,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "side: tracks the hull from starboard; top: fixed, over the course")
     parser.add_argument("--gl", choices=GL_BACKENDS, default=None,
                         help="OpenGL backend (sets MUJOCO_GL); default: $MUJOCO_GL, else glfw "
-                             "with a display, else osmesa")
+                             "with a display, else the headless one the machine has (osmesa, "
+                             "else egl)")
     parser.add_argument("--shadow-size", type=int, default=1024,
                         help="shadow map size, px (smaller is faster)")
     args_mod.add_plant_argument(parser, None, "closed-loop plant: surrogate, blade-element or "
@@ -72,11 +74,14 @@ def run(args: argparse.Namespace) -> int:
     for name, v in (("--seconds", args.seconds), ("--fps", args.fps)):
         if not (math.isfinite(v) and v > 0):
             raise ValueError(f"{name} = {v!r}: must be a finite number > 0")
+    how = ("--gl" if args.gl is not None else "$MUJOCO_GL" if os.environ.get("MUJOCO_GL")
+           else "the machine's headless default")
     try:
         backend = select_backend(args.gl)
     except RenderBackendError as exc:
         print(f"finsim render: {exc}", file=sys.stderr)
         return 3
+    print(f"finsim render: OpenGL backend {backend} ({how})", file=sys.stderr)
     from finsim.surrogate import resolve_forward_model
 
     config = _closed_loop_config(args)

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 from pathlib import Path
 
@@ -18,9 +17,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                                 what="sweep: [run], [grid] or [random], [plot]")
     args_mod.add_out_argument(parser, default="results/sweep",
                              what="folder for results.jsonl, summary.csv/.md and heatmap.png")
-    parser.add_argument("--workers", type=int, default=max(1, (os.cpu_count() or 1)),
+    parser.add_argument("--workers", type=int, default=args_mod.default_workers(),
                         help="runs at a time: local worker processes, or the CPUs of "
-                             "--ray-address local (integer >= 1; 1 runs in-process)")
+                             "--ray-address local (integer >= 1; 1 runs in-process); default: "
+                             f"the usable cores, at most available memory / "
+                             f"{args_mod.WORKER_MEMORY_GB:g} GB per worker "
+                             f"(here %(default)s)")
     parser.add_argument("--ray-address", default=None, metavar="ADDR",
                         help="run on a Ray cluster: 'auto', HOST:PORT, or 'local' to start a "
                              "private local Ray (needs the 'ray' extra); default: local "
@@ -46,6 +48,12 @@ def run(args: argparse.Namespace) -> int:
     except ImportError as exc:
         print(f"finsim sweep: {exc}", file=sys.stderr)
         return 3
+    except ConnectionError as exc:  # Ray found no cluster at --ray-address: a user error
+        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        print(f"finsim sweep: error: cannot connect to Ray at --ray-address {args.ray_address!r}: "
+              f"{first} (start one with 'ray start --head', or use --ray-address local)",
+              file=sys.stderr)
+        return 2
     out.joinpath(CONFIG_COPY).write_bytes(Path(args.config).read_bytes())
     wanted = {point_id(p) for p in config.points}
     rows = [r for r in rows if r["id"] in wanted]

@@ -25,8 +25,8 @@ def _cli_getters():
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     args_mod.add_config_argument(parser, what="defaults for the flags below (keys out, seed, "
                                 "plot, no_progress)")
-    args_mod.add_out_argument(parser, None, what="tank data file to write, .npz (default: the cache "
-                             "file tank_v1_seed<SEED>.npz)")
+    args_mod.add_out_argument(parser, None, what="tank data file to write, .npz (added if the name has no "
+                             "suffix; default: the cache file tank_v1_seed<SEED>.npz)")
     args_mod.add_seed_argument(parser, what="the tank's sensor noise and cycle-to-cycle gains")
     parser.add_argument("--plot", type=Path, metavar="PATH",
                         help="also write the mean-thrust heatmap PNG to this file")
@@ -39,9 +39,25 @@ def options(args: argparse.Namespace) -> argparse.Namespace:
     return cliconfig.resolve(args, CLI_DEFAULTS, _cli_getters(), seeds=("seed",))
 
 
+def tank_out_path(out: Path) -> Path:
+    """``--out`` as the file written: ``.npz`` added when it has no suffix.
+
+    Raises:
+      ValueError: another suffix (``tank.load`` reads a file by its suffix, and ``.csv``
+        is the user-data format, not what ``finsim tank`` writes).
+    """
+    out = Path(out)
+    if out.suffix == "":
+        return out.with_name(out.name + ".npz")
+    if out.suffix.lower() != ".npz":
+        raise ValueError(f"--out = {str(out)!r}: finsim tank writes .npz tank data (schema 1); "
+                         f"give a .npz name (e.g. {out.with_suffix('.npz').name}) or none")
+    return out
+
+
 def run(args: argparse.Namespace) -> int:
     args = options(args)
-    out = args.out if args.out is not None else default_path(args.seed)
+    out = tank_out_path(args.out) if args.out is not None else default_path(args.seed)
     data = run_tank(seed=args.seed, progress=progress_enabled(args.no_progress))
     save(data, out)
     mt = data.mean_thrust_n

@@ -54,8 +54,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "or the motor model's")
     parser.add_argument("--holdout", action="store_true", help="train without the paper's holdout gaits")
     parser.add_argument("--out", type=Path, metavar="PATH",
-                        help="checkpoint file to write (default finsim/checkpoints/<kind>_default.pt "
-                             "or _holdout.pt)")
+                        help="checkpoint file to write (default: results/checkpoints/<kind>_default.pt "
+                             "or _holdout.pt under the current folder; never the shipped "
+                             "finsim/checkpoints)")
     parser.add_argument("--loss-png", type=Path, metavar="PATH",
                         help="loss-curve PNG file (default: loss_<out stem>.png beside the checkpoint)")
     parser.add_argument("--threads", type=int, help="torch CPU threads while training, count")
@@ -76,12 +77,31 @@ def train_config(opts: argparse.Namespace) -> TrainConfig:
                        inputs=opts.inputs, holdout=opts.holdout, threads=opts.threads)
 
 
+DEFAULT_OUT_DIR = Path("results") / "checkpoints"  # relative to the current folder
+
+
+def checkpoint_out_path(out: Path | None, kind: str, holdout: bool) -> Path:
+    """The checkpoint file ``finsim train`` writes: ``out``, else
+    ``results/checkpoints/<kind>_<default|holdout>.pt``.
+
+    Raises:
+      ValueError: ``out`` is inside the package's shipped checkpoint folder (a training run
+        must not replace the model every other command loads by default).
+    """
+    path = Path(out) if out else DEFAULT_OUT_DIR / f"{kind}_{'holdout' if holdout else 'default'}.pt"
+    if path.resolve().parent == CHECKPOINT_DIR.resolve():
+        raise ValueError(f"--out = {str(path)!r} is in the shipped checkpoint folder {CHECKPOINT_DIR}; "
+                         "finsim train does not overwrite the shipped models: write elsewhere and "
+                         "load it with --forward-model <path>")
+    return path
+
+
 def run(args: argparse.Namespace) -> int:
     args = options(args)
     config = train_config(args)  # validated before the tank data is loaded
+    out = checkpoint_out_path(args.out, args.kind, args.holdout)  # checked before training
     show = progress_enabled(args.no_progress)
     tank, description = load_tank(args.data, args.data_seed, progress=show)
-    out = Path(args.out) if args.out else CHECKPOINT_DIR / f"{args.kind}_{'holdout' if args.holdout else 'default'}.pt"
     ckpt, losses = train(tank, config, description=description, progress=show)
     ckpt_mod.save(out, ckpt)
     png = Path(args.loss_png) if args.loss_png else out.with_name(f"loss_{out.stem}.png")
