@@ -1,0 +1,56 @@
+"""The wheel's layout as pyproject.toml declares it: every package of the tree listed,
+no top-level name but finsim, the MJCF models as package data, one version source."""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+
+import finsim
+from finsim import paths
+
+REPO = Path(__file__).resolve().parent.parent
+PYPROJECT = tomllib.loads((REPO / "pyproject.toml").read_text())
+SETUPTOOLS = PYPROJECT["tool"]["setuptools"]
+
+
+def tree_packages() -> set[str]:
+    """Every folder with an __init__.py, named as the wheel installs it."""
+    found = set()
+    for root, prefix in ((REPO / "finsim", "finsim"), (REPO / "controllers", "finsim.controllers")):
+        for init in root.rglob("__init__.py"):
+            rel = init.parent.relative_to(root).parts
+            found.add(".".join((prefix, *rel)))
+    return found
+
+
+def test_every_package_of_the_tree_is_in_the_wheel_list():
+    listed = set(SETUPTOOLS["packages"])
+    assert tree_packages() <= listed, sorted(tree_packages() - listed)
+
+
+def test_the_wheel_installs_no_top_level_name_but_finsim():
+    assert all(p == "finsim" or p.startswith("finsim.") for p in SETUPTOOLS["packages"])
+    assert SETUPTOOLS["package-dir"] == {"finsim.controllers": "controllers", "finsim.models": "models"}
+
+
+def test_every_model_file_is_package_data():
+    patterns = SETUPTOOLS["package-data"]["finsim.models.mjcf"]
+    mjcf = REPO / "models" / "mjcf"
+    shipped = {p.name for pat in patterns for p in mjcf.glob(pat)}
+    assert shipped == {p.name for p in mjcf.iterdir() if p.is_file()}
+    assert (paths.MJCF_DIR / "scene.xml").is_file()
+
+
+def test_controllers_are_finsim_controllers():
+    import finsim.controllers.inverse as inverse
+
+    assert Path(inverse.__file__).resolve().parent.parent.name == "controllers"
+
+
+def test_one_version_source_and_a_license():
+    assert "version" not in PYPROJECT["project"] and "version" in PYPROJECT["project"]["dynamic"]
+    assert PYPROJECT["tool"]["setuptools"]["dynamic"]["version"] == {"attr": "finsim.__version__"}
+    assert PYPROJECT["project"]["license"] == "Apache-2.0"
+    assert "Apache License" in (REPO / "LICENSE").read_text()
+    assert finsim.__version__.count(".") == 2
