@@ -53,7 +53,9 @@ def test_box_action_maps_onto_valid_gaits_only():
     rng = np.random.default_rng(0)
     corners = np.array(np.meshgrid(*[(-1.0, 1.0)] * 4)).reshape(4, -1).T
     actions = np.vstack([corners, rng.uniform(-1, 1, (200, 4)), [[-1.0, 0.0, 0.5, -0.2]]])
+    env = gymnasium.make("finsim/UUVReach-v0", episode_cycles=2).unwrapped
     for a in actions:
+        np.testing.assert_allclose(env.action_to_suite(a), motor_command(a))
         motor = gait_mod.project_motor(motor_command(a))
         gait_mod.check_gaits(gait_mod.from_motor(motor), attainable=True)
     np.testing.assert_allclose(motor_command(-np.ones(4)), gait_mod.MOTOR_LOWER)
