@@ -37,7 +37,8 @@ class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
 
     def _get_help_string(self, action):
         text = action.help or ""
-        if "default" in text or action.default in (None, False) or action.default is argparse.SUPPRESS:
+        if ("(default" in text or "default:" in text or action.default in (None, False)
+                or action.default is argparse.SUPPRESS):
             return text
         return super()._get_help_string(action)
 
