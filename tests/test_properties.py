@@ -18,8 +18,8 @@ hypothesis = pytest.importorskip("hypothesis")
 from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
-from controllers.inverse import ForwardModelError, make_searcher  # noqa: E402
-from controllers.inverse.analytic import AnalyticThrustModel  # noqa: E402
+from finsim.controllers.inverse import ForwardModelError, make_searcher  # noqa: E402
+from finsim.controllers.inverse.analytic import AnalyticThrustModel  # noqa: E402
 from finsim import tank_data  # noqa: E402
 
 SETTINGS = settings(max_examples=60, deadline=None,

@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 import torch
 
-from controllers.inverse import SEARCHERS, ForwardModelError, make_searcher
-from controllers.inverse.analytic import AnalyticThrustModel
+from finsim.controllers.inverse import SEARCHERS, ForwardModelError, make_searcher
+from finsim.controllers.inverse.analytic import AnalyticThrustModel
 from finsim import cli
 from finsim import tank_data
 from finsim.outdir import (LOCK_NAME, MARKER_NAME, OutputDirError, OutputInUseError, claim_output_dir,
@@ -296,7 +296,7 @@ def test_config_booleans_must_be_booleans():
 
 
 def test_gains_and_limits_are_not_booleans():
-    from controllers.pid import PIDConfig
+    from finsim.controllers.pid import PIDConfig
     from finsim.experiment.sweep.engines import point_config
 
     with pytest.raises(ValueError, match="kp_n_per_m = True"):

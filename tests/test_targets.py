@@ -55,8 +55,8 @@ def test_bad_target_settings_are_named(changes, match):
 def test_searcher_options_reach_the_searcher_and_bad_ones_are_named():
     cfg = cl.config_from_dict({"searcher_options": {"mc": {"radius_steps_per_n": 30.0}}})
     assert cfg.options_for("mc") == {"radius_steps_per_n": 30.0} and cfg.options_for("gps") == {}
-    from controllers.inverse import make_searcher
-    from controllers.inverse.analytic import AnalyticThrustModel
+    from finsim.controllers.inverse import make_searcher
+    from finsim.controllers.inverse.analytic import AnalyticThrustModel
 
     assert make_searcher("mc", AnalyticThrustModel(), **cfg.options_for("mc")).radius_steps_per_n == 30.0
     with pytest.raises(ValueError, match="unknown option 'radius'"):

@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 
-from controllers.inverse.loss import REVERSAL_PRICINGS, Objective, SearchResult
+from finsim.controllers.inverse.loss import REVERSAL_PRICINGS, Objective, SearchResult
 from finsim import gait as gait_mod
 
 
@@ -39,7 +39,7 @@ class Searcher:
     """Base of every searcher: ``search(target_thrust_n, current_gait, w_t, w_k, w_e, rng)``.
 
     Subclasses implement ``_run(objective, rng) -> (z_best (4,), n_iterations)`` in
-    normalised motor space (see :class:`controllers.inverse.loss.Objective`: one box for
+    normalised motor space (see :class:`finsim.controllers.inverse.loss.Objective`: one box for
     both thrust signs, the pitch sign carrying the sign); the base validates the inputs
     and guarantees that the answer is never worse than the start (the projected current
     motor command), which is always evaluated.
@@ -51,7 +51,7 @@ class Searcher:
       seed: seed of the generator used when ``search`` gets ``rng=None`` (default 0), so
         repeated calls with the same inputs give the same answer.
       reversal: ``"motor"`` (default) or ``"free-turn"``: how a change of thrust sign is
-        priced (:class:`controllers.inverse.loss.Objective`).
+        priced (:class:`finsim.controllers.inverse.loss.Objective`).
     """
 
     name = "base"

@@ -14,10 +14,10 @@ from typing import Any, Final
 
 import numpy as np
 
-from controllers.estimation import KalmanConfig
-from controllers.inverse import MAX_TARGET_N, SEARCHERS, option_names
-from controllers.inverse.loss import REVERSAL_PRICINGS
-from controllers.pid import PIDConfig
+from finsim.controllers.estimation import KalmanConfig
+from finsim.controllers.inverse import MAX_TARGET_N, SEARCHERS, option_names
+from finsim.controllers.inverse.loss import REVERSAL_PRICINGS
+from finsim.controllers.pid import PIDConfig
 from finsim import gait as gait_mod
 from finsim.checks import check_int, check_seed, is_number, load_toml
 from finsim.experiment.targets import TARGET_MODES, random_targets_m
@@ -30,7 +30,7 @@ MAX_CYCLES_PER_TARGET: Final = 10_000  # flapping cycles per target (paper: 15)
 
 
 def known_searchers() -> tuple[str, ...]:
-    """Names ``controllers.inverse.make_searcher`` accepts."""
+    """Names ``finsim.controllers.inverse.make_searcher`` accepts."""
     return tuple(SEARCHERS)
 
 
@@ -140,7 +140,7 @@ class ClosedLoopConfig:
             v = getattr(self.pid, name)
             if abs(v) > MAX_TARGET_N:
                 raise ValueError(f"ClosedLoopConfig: [pid] {name} = {v!r} N is outside the searchers' "
-                                 f"range |T| <= {MAX_TARGET_N:g} N (controllers.inverse.MAX_TARGET_N)")
+                                 f"range |T| <= {MAX_TARGET_N:g} N (finsim.controllers.inverse.MAX_TARGET_N)")
         if not isinstance(self.kalman, KalmanConfig):
             raise ValueError(f"ClosedLoopConfig.kalman must be a KalmanConfig, got {type(self.kalman).__name__}")
         if not isinstance(self.vehicle, SurgeParameters):

@@ -96,7 +96,7 @@ def provenance(command: str) -> str:
 
 
 def _make_searcher(name: str, model, options: dict):
-    from controllers.inverse import make_searcher
+    from finsim.controllers.inverse import make_searcher
 
     return make_searcher(name, model, **options)
 
@@ -105,7 +105,7 @@ def _mc_radius_default() -> float:
     """The Monte Carlo searcher's default radius per newton, steps/N."""
     import inspect
 
-    from controllers.inverse.monte_carlo import MonteCarloSearcher
+    from finsim.controllers.inverse.monte_carlo import MonteCarloSearcher
 
     return float(inspect.signature(MonteCarloSearcher.__init__).parameters["radius_steps_per_n"].default)
 

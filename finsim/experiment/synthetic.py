@@ -176,7 +176,7 @@ def run_synthetic(model, names: Sequence[str], weights: Sequence[float], seed: i
 
     Args:
       model: the searchers' forward model (``mean_thrust_n(gaits) -> (n,)``).
-      names: searcher names (``controllers.inverse.SEARCHERS``).
+      names: searcher names (``finsim.controllers.inverse.SEARCHERS``).
       weights: thrust weights ``w_t`` in [0, 1] (``w_k = 1 - w_t``).
       seed: seed of the request sequences and the Monte Carlo samples.
       n_requests: requests per data set.
@@ -187,7 +187,7 @@ def run_synthetic(model, names: Sequence[str], weights: Sequence[float], seed: i
     Raises:
       ValueError: a seed or ``n_requests`` that is not an integer in range (named).
     """
-    from controllers.inverse import make_searcher
+    from finsim.controllers.inverse import make_searcher
 
     check_seed(seed, "seed")
     check_requests(n_requests)
