@@ -218,6 +218,22 @@ class MotorModel:
             stroke_acc_deg_s2=s_a, pitch_acc_deg_s2=p_a,
         )
 
+    def angles_deg(self, gaits, samples_per_cycle: int = 50,
+                   start_cycle: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """Stroke and pitch angles ``(n, samples_per_cycle)`` deg of one cycle: :meth:`histories`' values.
+
+        The same interpolation as :meth:`histories` (bit-identical angles) without the rates
+        and accelerations, for callers that need only the angles (the MuJoCo plant's servo
+        targets, once per cycle). Gaits must be inside the motor table (unchecked here).
+        """
+        g = gait_mod.as_gaits(gaits)
+        ff = g[:, 2]
+        phase = start_cycle + np.arange(samples_per_cycle) / samples_per_cycle  # (m,) cycles
+        s_x, = _interp(_table(self.stroke, "stroke"), g[:, 0], ff,
+                       np.broadcast_to(phase, (len(g), samples_per_cycle)), fields=(2,))
+        p_x, = _interp(_table(self.pitch, "pitch"), g[:, 1], ff, phase[None, :] + g[:, 3:4], fields=(2,))
+        return s_x, p_x
+
     def table(self, axis: str) -> MotorTable:
         """The lookup table of ``axis`` (``"stroke"`` or ``"pitch"``), built once per limits."""
         if axis not in ("stroke", "pitch"):
@@ -254,9 +270,13 @@ def _table(limits: ServoLimits, axis: str):
     return out
 
 
-def _interp(table, amp_deg, ff_hz, phase_cycles):
-    """Bilinear in (|amp|, ff), linear periodic in phase; sign of ``amp`` flips the output."""
-    amps, freqs, tx, tv, ta = table
+def _interp(table, amp_deg, ff_hz, phase_cycles, fields: tuple[int, ...] = (2, 3, 4)):
+    """Bilinear in (|amp|, ff), linear periodic in phase; sign of ``amp`` flips the output.
+
+    ``fields`` picks the tabulated quantities, indices into ``table`` (2 angle, 3 rate,
+    4 acceleration); one output per field, each computed the same way whatever the others.
+    """
+    amps, freqs = table[0], table[1]
     a = np.abs(amp_deg)
     ia = np.clip((a - amps[0]) / TABLE_AMP_STEP_DEG, 0, len(amps) - 1 - 1e-9)
     jf = np.clip((ff_hz - freqs[0]) / TABLE_FREQ_STEP_HZ, 0, len(freqs) - 1 - 1e-9)
@@ -268,7 +288,7 @@ def _interp(table, amp_deg, ff_hz, phase_cycles):
     wp = p - np.floor(p)
     sign = np.where(np.asarray(amp_deg) < 0, -1.0, 1.0)[:, None]
     outs = []
-    for t in (tx, tv, ta):
+    for t in (table[f] for f in fields):
         def corner(ii, jj):
             rows = t[ii, jj]  # (n, TABLE_PHASES)
             return (np.take_along_axis(rows, k0, 1) * (1 - wp) + np.take_along_axis(rows, k1, 1) * wp)

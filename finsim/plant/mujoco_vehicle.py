@@ -45,7 +45,10 @@ angles and rates at every step and their realised accelerations ``(qvel_{k+1} - 
 / dt`` (MuJoCo's ``qacc`` is not the step's velocity change under the implicit servo
 damping, and the added-mass force averages to zero only with the realised one), :func:`finsim.hydro.fin_loads`
 evaluates them in one vectorised call, and the second pass applies the loads. Running
-the hydrodynamics per step in Python would cost about 0.7 ms a step. For the free model
+the hydrodynamics per step in Python would cost about 0.7 ms a step. Both passes run
+their steps in the optional C kernel ``finsim/plant/_cycle.c`` when it is built (the same
+statements as the Python loops, bit-identical; ``tests/test_plant_cycle_kernel.py``), so
+a cycle costs one Python call rather than one per physics step. For the free model
 the first pass neglects the (small) effect of the hull attitude on the stiff fin servos.
 The hydrodynamic model takes one fin's kinematics for both (mirror) fins; the
 environment uses the mean of the left and right joints (equal by symmetry). Reverse
@@ -117,6 +120,11 @@ from finsim.checks import is_number as _is_number
 from finsim.paths import MJCF_DIR
 from finsim.plant.base import (CycleObservation, PositionSensor, SurgeParameters, check_whole_steps,
                                steps_per_cycle, thrust_at_steps_n)
+
+try:  # the optional cycle kernel (finsim/plant/_cycle.c): same statements, no Python per step
+    from finsim.plant import _cycle
+except ImportError:  # not built (no C compiler at install): the Python loops run instead
+    _cycle = None
 
 PLANTS: Final = ("surrogate", "blade-element")
 MODELS: Final = {"surge": "scene.xml", "free": "scene_free.xml"}
@@ -243,7 +251,7 @@ class UUVPhysics(dm_mujoco.Physics):
 
     def warning_count(self) -> int:
         """Total number of MuJoCo warnings raised since the last reset."""
-        return int(sum(int(w.number) for w in self.data.ptr.warning))
+        return int(np.sum(self.data.ptr.warning.number))  # one array read (iterating costs ~70 us)
 
     def set_target_m(self, position_m: float, height_m: float = 0.0) -> None:
         """Move the target marker (mocap body ``target``) to ``(position_m, 0, height_m)``."""
@@ -261,6 +269,32 @@ class UUVPhysics(dm_mujoco.Physics):
 
     def _surge_dof(self) -> int:
         return int(self.model.ptr.joint(SURGE_JOINT).dofadr[0])
+
+
+_MJ_STEP_ADDRESS: int | None = None
+
+
+def cycle_kernel_available() -> bool:
+    """True when the compiled cycle kernel and ``mj_step``'s address in libmujoco are there.
+
+    The kernel (``finsim/plant/_cycle.c``) runs a cycle's physics steps in C with the
+    statements of the Python loop in :meth:`UUVEnv._run`, in the same order and float64
+    arithmetic, so both give bit-identical trajectories (``tests/test_plant_cycle_kernel.py``).
+    """
+    global _MJ_STEP_ADDRESS
+    if _cycle is None:
+        return False
+    if _MJ_STEP_ADDRESS is None:
+        import ctypes
+
+        libs = sorted(Path(mujoco.__file__).parent.glob("libmujoco*"))
+        if not libs:
+            return False
+        try:  # the library the bindings already loaded: dlopen returns the same handle
+            _MJ_STEP_ADDRESS = int(ctypes.cast(ctypes.CDLL(str(libs[0])).mj_step, ctypes.c_void_p).value)
+        except (OSError, AttributeError):
+            return False
+    return True
 
 
 def _one_gait(gait) -> np.ndarray:
@@ -337,6 +371,10 @@ class UUVEnv:
                              "the environment uses one read-ahead for all four")
         self._thrust_limit_n = float(np.min(np.abs(m.actuator_ctrlrange[4:6])))
         self._is_free = config.model != "surge"
+        # Run cycles in the C kernel when it is built (bit-identical to the Python loops,
+        # which stay for the free model's blade-element wrench, rotated per step); a
+        # test sets this False to compare both paths.
+        self.cycle_kernel = cycle_kernel_available()
         self.reset()
 
     # ----------------------------------------------------------------- state
@@ -400,9 +438,9 @@ class UUVEnv:
         # One read-ahead for all four servos: their kv / kp agree within 0.5 %
         # (equal critical damping and bandwidth, models/mjcf/README.md).
         tau = float(np.mean(self.servo_lead_s))
-        h = self.motor.histories(pos, samples_per_cycle=n, n_cycles=1, start_cycle=tau / period_s)
-        stroke = np.radians(h.stroke_deg[0])
-        pitch = sign[0] * np.radians(h.pitch_deg[0])  # reverse gait: fin turned about pitch axis
+        stroke_deg, pitch_deg = self.motor.angles_deg(pos, samples_per_cycle=n, start_cycle=tau / period_s)
+        stroke = np.radians(stroke_deg[0])
+        pitch = sign[0] * np.radians(pitch_deg[0])  # reverse gait: fin turned about pitch axis
         out = np.stack([stroke, pitch, stroke, pitch], axis=1)
         return out
 
@@ -444,7 +482,10 @@ class UUVEnv:
         """Step the physics over ``table`` (``(n, 6)`` ctrl); returns the fin history or None.
 
         ``wrench`` ``(n, 6)``: hull-frame force and moment applied to the hull per step.
-        The hot loop touches only preallocated arrays (no per-step allocation).
+        With the cycle kernel built (:func:`cycle_kernel_available`) the loop runs in C,
+        statement for statement the Python loop below (bit-identical); the Python loop
+        stays for the free model's blade-element wrench (rotated to world per step) and
+        for installs without a C compiler. It touches only preallocated arrays.
         """
         m, d = self._m, self._d
         ctrl, qvel, qpos = d.ctrl, d.qvel, d.qpos
@@ -454,9 +495,21 @@ class UUVEnv:
         record = self.config.record_fin_history if record is None else record
         fin_hist = np.empty((n, 4)) if record else None
         self._pos_hist = pos = np.empty(n)
-        step = mujoco.mj_step
         fq = self._fq
         free = self._is_free
+        if self.cycle_kernel and not (free and wrench is not None):
+            tab = np.ascontiguousarray(table, dtype=float)
+            wr = None if wrench is None else np.ascontiguousarray(wrench, dtype=float)
+            fin_buf = fin_hist if record else np.empty(0)
+            _cycle.run_cycle(_MJ_STEP_ADDRESS, m._address, d._address, ctrl.ctypes.data,
+                             qpos.ctypes.data, qvel.ctypes.data, qfrc.ctypes.data, xfrc.ctypes.data,
+                             tab, tab if wr is None else wr, pos, fin_buf, n, m.nu, iv, self._iq,
+                             hull, float(c2), fq.start, wr is not None, bool(record))
+            qfrc[iv] = 0.0
+            xfrc[hull] = 0.0
+            self.step_count += n
+            return fin_hist
+        step = mujoco.mj_step
         for k in range(n):
             ctrl[:] = table[k]
             v = qvel[iv]
@@ -491,13 +544,18 @@ class UUVEnv:
         q = np.empty((n, 4))
         qd = np.empty((n, 4))
         qdd = np.empty((n, 4))
-        step = mujoco.mj_step
         qd_end = np.empty(4)
-        for k in range(n):
-            ctrl[:] = table[k]
-            q[k] = qpos[fq]
-            qd[k] = qvel[fv]
-            step(m, d)
+        if self.cycle_kernel:
+            _cycle.run_record(_MJ_STEP_ADDRESS, m._address, d._address, ctrl.ctypes.data,
+                              qpos.ctypes.data, qvel.ctypes.data, np.ascontiguousarray(table, dtype=float),
+                              q, qd, n, m.nu, fq.start, fv.start)
+        else:
+            step = mujoco.mj_step
+            for k in range(n):
+                ctrl[:] = table[k]
+                q[k] = qpos[fq]
+                qd[k] = qvel[fv]
+                step(m, d)
         qd_end[:] = qvel[fv]
         # Realised acceleration over step k, (qvel_{k+1} - qvel_k) / dt: with the implicit
         # servo damping MuJoCo's qacc is not the velocity change of the step, and only
