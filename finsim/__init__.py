@@ -12,3 +12,7 @@ The experiments that run the loop are :mod:`finsim.experiment`; the ``finsim`` c
 """
 
 __version__ = "0.1.0"
+
+from finsim.threads import pin_native_pools as _pin_native_pools  # noqa: E402
+
+_pin_native_pools()  # one thread per native pool unless the environment asks (finsim/threads.py)
