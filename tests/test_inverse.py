@@ -266,9 +266,10 @@ def test_each_candidate_set_is_one_batched_call():
     assert sum(model.batches) == ms.map.n_gaits and max(model.batches) <= 4096  # map, once
     r = ms.search(0.9, cur, 1.0, 0.0)
     search_batches = model.batches[n_build:]
-    assert len(search_batches) == r.n_calls <= 1 + ms.max_iterations
+    assert len(search_batches) == r.n_calls <= ms.max_iterations == 3
     assert all(b <= ms.keep for b in search_batches[1:])  # one gait per live start
-    assert sum(search_batches) == r.n_evals <= 1 + ms.n_starts + ms.n_nearest + ms.keep * 6
+    assert sum(search_batches) == r.n_evals <= (4 + 2 * (ms.n_starts + ms.n_nearest)
+                                                + ms.keep * (ms.max_iterations - 1))
     model.batches.clear()
     r2 = make_searcher("map", model).search(0.9, cur, 1.0, 0.0)  # map cached per model
     assert len(model.batches) == r2.n_calls

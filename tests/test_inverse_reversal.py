@@ -109,3 +109,19 @@ def test_reversal_start_is_the_pitch_flip_when_its_loss_is_lower():
     same = Objective(SurfaceModel(), 0.5, FULL, 0.95, 0.05)
     choose_start(same)
     assert same.n_calls == 0
+
+
+def test_map_makes_at_most_three_calls_on_signed_chains_with_reversals():
+    # The own searcher's bound (issue 13): the reversal's pitch flip shares the first call.
+    model = SurfaceModel()
+    s = make_searcher("map", model)
+    rng = np.random.default_rng(4)
+    for w_t in (0.9, 0.95, 1.0):
+        cur, n_rev = CURRENT.copy(), 0
+        for target in rng.uniform(-1.2, 1.2, size=40):
+            n_rev += np.sign(target) != np.sign(cur[1])
+            model.batches.clear()
+            r = s.search(float(target), cur, w_t, 1 - w_t)
+            assert r.n_calls == len(model.batches) <= 3
+            cur = r.gait
+        assert n_rev >= 10  # the chain does reverse, often

@@ -51,6 +51,9 @@ class Searcher:
     """
 
     name = "base"
+    # True for a searcher that evaluates the pitch flip of a reversal itself, in its first
+    # batched call (``map``); the base then skips :func:`choose_start`'s separate call.
+    flip_in_first_call = False
 
     def __init__(self, forward_model, max_evals: int = 400, flow_speed_m_s: float = 0.0,
                  power_scale_w: float = 1.0, seed: int = 0):
@@ -92,7 +95,8 @@ class Searcher:
             rng = np.random.default_rng(self.seed)
         elif not isinstance(rng, np.random.Generator):
             raise ValueError(f"rng = {rng!r} must be a numpy.random.Generator or None")
-        choose_start(obj)
+        if not self.flip_in_first_call:
+            choose_start(obj)
         z_best, n_iter = self._run(obj, rng)
         z_best = np.asarray(z_best, dtype=float).reshape(4)
         f_start = obj.evaluate(obj.z_start[None])[0]  # every searcher has evaluated it
@@ -102,6 +106,20 @@ class Searcher:
 
     def _run(self, obj: Objective, rng: np.random.Generator):
         raise NotImplementedError(f"{type(self).__name__} must implement _run")
+
+
+def reversal_flip(obj: Objective) -> np.ndarray | None:
+    """The pitch flip ``(s, -p, f, o)`` of the start when the request reverses it, else None.
+
+    The condition of :func:`choose_start`: a non-zero request whose sign differs from the
+    start's command sign, with a non-zero pitch.
+    """
+    z = obj.z_start
+    if obj.target_n == 0.0 or np.sign(obj.target_n) == gait_mod.motor_sign(z[None])[0] or z[1] == 0.0:
+        return None
+    flip = z.copy()
+    flip[1] = -z[1]
+    return flip
 
 
 def choose_start(obj: Objective) -> None:

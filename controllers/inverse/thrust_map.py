@@ -45,10 +45,17 @@ Design:
    The first step of the current gait's start uses the map's interpolated thrust, so
    the start and all first steps share the first call. After the first call the
    ``keep`` best starts continue; a start stops within ``tol_n`` of the target. The
-   answer is the evaluated point of lowest loss.
-4. **Bounded cost**: at most ``1 + max_iterations`` calls (default 7) and
-   ``1 + n_starts + n_nearest + keep * max_iterations`` gaits (default 17) per search,
-   whatever the request.
+   answer is the evaluated point of lowest loss. The steps of all starts are computed
+   together (:meth:`ThrustMapSearcher.newton_steps`, vectorised numpy).
+4. **Bounded cost**: at most ``max_iterations`` forward calls (default 3) and
+   ``4 + 2 (n_starts + n_nearest) + keep (max_iterations - 1)`` gaits (default 12) per
+   search, whatever the request. On a reversal the pitch flip of the current command
+   (:func:`controllers.inverse.base.reversal_flip`) is one more start, evaluated with its
+   first Newton step in the first call, so the base's separate
+   :func:`~controllers.inverse.base.choose_start` call is not made
+   (``flip_in_first_call``). Why 3: with the LSTM a call costs ~40 us plus ~33 us per
+   gait, so three calls of a dozen gaits leave room for the searcher's own numpy work
+   within 1 ms (issue 13; ``docs/benchmarks.md`` has the losses before and after).
 
 Domain: every evaluated point is projected (``finsim.gait.project_motor``).
 """
@@ -59,7 +66,7 @@ import weakref
 
 import numpy as np
 
-from controllers.inverse.base import Searcher, check_positive
+from controllers.inverse.base import Searcher, check_positive, reversal_flip
 from controllers.inverse.loss import Objective, has_power, motor_to_positive, project_z
 from finsim import gait as gait_mod
 
@@ -127,6 +134,7 @@ class ThrustMap:
                                       axis=-1).reshape(-1, 5)
         self._bits = np.array([[(c >> b) & 1 for b in range(4)] for c in range(16)])  # (16, 4)
         self._strides = np.array([int(np.prod(shape[a + 1:])) for a in range(4)])
+        self.z_sq = np.einsum("ij,ij->i", self.z, self.z)  # (m,) |z|^2, for the starts' L_k
 
     def interpolate(self, z) -> tuple[np.ndarray, np.ndarray]:
         """Multilinear interpolation at normalised points ``(k, 4)``: thrust ``(k,)``, grad ``(k, 4)``."""
@@ -157,16 +165,17 @@ class ThrustMapSearcher(Searcher):
 
     Options: ``map_spacing_steps`` (1.0), ``n_starts`` (3), ``n_nearest`` (1),
     ``thrust_tol_n`` (0.02 N, for the nearest thrust-matching starts), ``keep`` (2),
-    ``max_iterations`` (6), ``tol_n`` (1e-4 N), plus the common options of
+    ``max_iterations`` (3, forward calls per search), ``tol_n`` (1e-4 N), plus the common options of
     :class:`~controllers.inverse.base.Searcher`. The map is built at construction
     (cached per forward model).
     """
 
     name = "map"
+    flip_in_first_call = True
 
     def __init__(self, forward_model, map_spacing_steps: float = 1.0, n_starts: int = 3,
                  n_nearest: int = 1, thrust_tol_n: float = 0.02, keep: int = 2,
-                 max_iterations: int = 6, tol_n: float = 1e-4, **common):
+                 max_iterations: int = 3, tol_n: float = 1e-4, **common):
         super().__init__(forward_model, **common)
         self.map_spacing_steps = check_positive("map_spacing_steps", map_spacing_steps)
         self.n_starts = check_positive("n_starts", n_starts, integer=True, allow_zero=True)
@@ -181,69 +190,87 @@ class ThrustMapSearcher(Searcher):
         """Map starts ``(s, 4)`` and their thrust ``(s,)`` (N) for one request."""
         mp = self.map
         lt = np.abs(obj.target_w - mp.thrust_n)
-        lk = np.sqrt(np.sum((mp.z - obj.z_current) ** 2, axis=1))
+        # |z - z_c|^2 = |z|^2 - 2 z . z_c + |z_c|^2 (one matrix-vector product)
+        zc = obj.z_current
+        lk = np.sqrt(np.maximum(mp.z_sq - 2.0 * (mp.z @ zc) + float(zc @ zc), 0.0))
         approx = obj.w_t * lt + obj.w_k * lk
         if obj.w_e > 0.0 and mp.power_w is not None:
             approx = approx + obj.w_e * obj.efficiency_loss(mp.thrust_n, mp.power_w)
-        min_sep = 2.0 * self.map_spacing_steps
+        min_sep2 = (2.0 * self.map_spacing_steps) ** 2
         chosen: list[int] = []
-        # the best few hundred by the map's loss, in order (argpartition, not a full sort)
-        top = min(len(approx), 256)
+        # the best few dozen by the map's loss, in order (argpartition, not a full sort)
+        top = min(len(approx), 64)
         cand = np.argpartition(approx, top - 1)[:top]
         cand = cand[np.argsort(approx[cand], kind="stable")]
-        for i in cand:
+        zs = mp.z[cand]
+        for j, i in enumerate(cand):
             if len(chosen) >= self.n_starts:
                 break
-            if all(np.linalg.norm(mp.z[i] - mp.z[c]) >= min_sep for c in chosen):
+            if all(float(np.sum((zs[j] - mp.z[c]) ** 2)) >= min_sep2 for c in chosen):
                 chosen.append(int(i))
         if self.n_nearest:
             near = np.flatnonzero(lt <= self.thrust_tol_n)
-            for i in near[np.argsort(lk[near], kind="stable")][: self.n_nearest]:
-                if int(i) not in chosen:
-                    chosen.append(int(i))
+            if len(near):
+                order = near[np.argpartition(lk[near], min(self.n_nearest, len(near)) - 1)[: self.n_nearest]]
+                for i in order[np.argsort(lk[order], kind="stable")]:
+                    if int(i) not in chosen:
+                        chosen.append(int(i))
         idx = np.asarray(chosen, dtype=int)
         return mp.z[idx], mp.thrust_n[idx]
 
     def newton_step(self, obj: Objective, z, thrust_n, grad) -> np.ndarray:
         """Point of the linearised level set nearest the current gait, projected, ``(4,)``."""
+        return self.newton_steps(obj, np.atleast_2d(z), np.atleast_1d(thrust_n), np.atleast_2d(grad))[0]
+
+    def newton_steps(self, obj: Objective, z, thrust_n, grad) -> np.ndarray:
+        """:meth:`newton_step` of ``k`` points at once: ``z``, ``grad`` ``(k, 4)``, thrust ``(k,)``."""
         zc = obj.z_current
+        z = np.asarray(z, dtype=float)
         g = np.asarray(grad, dtype=float)
-        gg = float(g @ g)
-        if gg <= 1e-18:
-            return np.asarray(z, dtype=float).copy()
-        y = zc + (obj.target_w - thrust_n - g @ (zc - z)) / gg * g
-        py = project_z(y)[0]
-        held = ~np.isclose(py, y, atol=1e-9, rtol=0)
-        if held.any() and not held.all():
-            gf = np.where(held, 0.0, g)
-            gff = float(gf @ gf)
-            if gff > 1e-18:
-                base = np.where(held, py, zc)
-                py = project_z(base + (obj.target_w - thrust_n - g @ (base - z)) / gff * gf)[0]
+        t = np.asarray(thrust_n, dtype=float)
+        gg = np.einsum("ij,ij->i", g, g)
+        flat = gg <= 1e-18
+        r = (obj.target_w - t - np.einsum("ij,ij->i", g, zc - z)) / np.where(flat, 1.0, gg)
+        y = zc + r[:, None] * g
+        py = project_z(y)
+        held = np.abs(py - y) > 1e-9
+        part = held.any(axis=1) & ~held.all(axis=1) & ~flat
+        if part.any():  # one active-set pass: hold the clipped coordinates, re-solve on the rest
+            gf = np.where(held[part], 0.0, g[part])
+            gff = np.einsum("ij,ij->i", gf, gf)
+            ok = gff > 1e-18
+            base = np.where(held[part], py[part], zc)
+            r2 = (obj.target_w - t[part] - np.einsum("ij,ij->i", g[part], base - z[part])) / np.where(ok, gff, 1.0)
+            py2 = project_z(base + r2[:, None] * gf)
+            sub = py[part]
+            sub[ok] = py2[ok]
+            py[part] = sub
+        py[flat] = z[flat]
         return py
 
     def _run(self, obj: Objective, rng: np.random.Generator):
         mp = self.map
         z_map, t_map = self.warm_starts(obj)
-        if obj.w_e > 0.0:  # power of map points is not seeded: evaluate them for real
-            starts = np.vstack([obj.z_start[None], z_map])
-            t0, _ = mp.interpolate(obj.z_start[None])
-            thrust_est = np.concatenate([t0, t_map])
-        else:
+        own = [obj.z_start]
+        flip = reversal_flip(obj)
+        if flip is not None:  # a reversal: the pitch flip is a start too, in the same call
+            own.append(flip)
+        own = np.asarray(own)
+        t_own, g_own = mp.interpolate(own)
+        if obj.w_e == 0.0:
             obj.seed(z_map, t_map)  # the model's own values: no forward call needed
-            starts = np.vstack([obj.z_start[None], z_map])
-            thrust_est = np.concatenate([mp.interpolate(obj.z_start[None])[0], t_map])
-        _, grads = mp.interpolate(starts)
-        # Call 1: the start itself and the first Newton step of every start.
-        steps = np.array([self.newton_step(obj, z, t, g) for z, t, g in zip(starts, thrust_est, grads)])
+        _, g_map = mp.interpolate(z_map) if len(z_map) else (None, np.zeros((0, 4)))
+        starts = np.vstack([own, z_map])
+        thrust_est = np.concatenate([t_own, t_map])
+        grads = np.vstack([g_own, g_map])
+        # Call 1: the start (and its flip) and the first Newton step of every start.
+        steps = self.newton_steps(obj, starts, thrust_est, grads)
         loss, thrust, _, _, _ = obj.terms(np.vstack([starts, steps]))
         n = len(starts)
-        loss_s, thrust_s = loss[:n], thrust[:n]
+        thrust_s = thrust[:n]
         loss_y, thrust_y = loss[n:], thrust[n:]
-        best_all = np.concatenate([loss_s, loss_y])
-        pts_all = np.vstack([starts, steps])
-        j = int(np.argmin(best_all))
-        best_z, best_f = pts_all[j].copy(), float(best_all[j])
+        j = int(np.argmin(loss))
+        best_z, best_f = np.vstack([starts, steps])[j].copy(), float(loss[j])
         # Continue from the keep best first steps.
         order = np.argsort(loss_y, kind="stable")[: self.keep]
         prev_z, prev_t = starts[order], thrust_s[order]
@@ -251,20 +278,17 @@ class ThrustMapSearcher(Searcher):
         n_iter = 1
         while n_iter < self.max_iterations and len(cur_z) and not obj.exhausted:
             live = np.abs(obj.target_w - cur_t) > self.tol_n
-            moved = np.any(np.abs(cur_z - prev_z) > 1e-12, axis=1)
-            live &= moved
+            live &= np.any(np.abs(cur_z - prev_z) > 1e-12, axis=1)
             if not live.any():
                 break
             prev_z, prev_t, cur_z, cur_t = prev_z[live], prev_t[live], cur_z[live], cur_t[live]
-            _, g_map = mp.interpolate(cur_z)
-            nxt = []
-            for z0, t0, z1, t1, g in zip(prev_z, prev_t, cur_z, cur_t, g_map):
-                s = z1 - z0
-                ss = float(s @ s)
-                if ss > 1e-18:  # secant correction: g . s = T(z1) - T(z0)
-                    g = g + ((t1 - t0) - g @ s) / ss * s
-                nxt.append(self.newton_step(obj, z1, t1, g))
-            nxt = np.asarray(nxt)
+            _, g = mp.interpolate(cur_z)
+            s = cur_z - prev_z
+            ss = np.einsum("ij,ij->i", s, s)
+            sec = ss > 1e-18  # secant correction: g . s = T(z1) - T(z0)
+            corr = ((cur_t - prev_t) - np.einsum("ij,ij->i", g, s)) / np.where(sec, ss, 1.0)
+            g = g + np.where(sec, corr, 0.0)[:, None] * s
+            nxt = self.newton_steps(obj, cur_z, cur_t, g)
             loss_n, thrust_n, _, _, _ = obj.terms(nxt)  # ONE call for every live start
             n_iter += 1
             k = int(np.argmin(loss_n))
