@@ -316,3 +316,36 @@ def test_map_on_a_linear_surface_lands_on_the_nearest_level_set_point():
     r = s.search(target, cur, 0.95, 0.05)
     np.testing.assert_allclose(r.gait, expect, atol=1e-9)
     assert r.thrust_loss_n < 1e-12
+
+
+class FingerprintedLinear(LinearModel):
+    """:class:`LinearModel` that names itself, so its map may be cached on disk."""
+
+    def __init__(self):
+        self.calls = 0
+
+    def fingerprint(self):
+        return "linear-test-surface"
+
+    def mean_thrust_n(self, gaits):
+        self.calls += 1
+        return super().mean_thrust_n(gaits)
+
+
+def test_map_disk_cache_gives_the_same_map_without_forward_calls(tmp_path, monkeypatch):
+    from controllers.inverse.thrust_map import ThrustMap, thrust_map
+
+    monkeypatch.setenv("FINSIM_CACHE_DIR", str(tmp_path))
+    first = FingerprintedLinear()
+    built = thrust_map(first)
+    assert first.calls > 0 and not built.from_disk
+    assert len(list((tmp_path / "maps").glob("map-*.npz"))) == 1
+    second = FingerprintedLinear()
+    loaded = thrust_map(second)
+    assert second.calls == 0 and loaded.from_disk
+    np.testing.assert_array_equal(loaded.grid_thrust_n, built.grid_thrust_n)
+    np.testing.assert_array_equal(loaded.z, built.z)
+    # another fingerprint, or the cache turned off: built again
+    monkeypatch.setenv("FINSIM_CACHE_DIR", "")
+    third = FingerprintedLinear()
+    assert not ThrustMap(third).from_disk and third.calls > 0

@@ -11,7 +11,8 @@ choose warm starts and to know the thrust gradient everywhere without evaluating
 
 Design:
 
-1. **Thrust map** (once per forward model, cached on the model object): the regular
+1. **Thrust map** (once per forward model: cached on the model object, and on disk
+   keyed by the model's fingerprint, :func:`thrust_map`): the regular
    grid of the normalised motor box ``MOTOR_LOWER..MOTOR_UPPER`` (both thrust signs,
    ``finsim.gait.to_motor``) with ``map_spacing_steps`` (default 1 step) along every
    axis (12 x 23 x 11 x 9 = 27 324 nodes). Only in-domain gaits are evaluated: each
@@ -62,7 +63,10 @@ Domain: every evaluated point is projected (``finsim.gait.project_motor``).
 
 from __future__ import annotations
 
+import hashlib
+import os
 import weakref
+from pathlib import Path
 
 import numpy as np
 
@@ -72,6 +76,7 @@ from finsim import gait as gait_mod
 
 _MAP_CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 _BUILD_BATCH = 4096  # gaits per forward call while building the map
+_MAP_FORMAT = "finsim-map-1"  # part of the disk-cache key: change it when the stored values change
 
 
 def grid_axes(spacing_steps: float) -> list[np.ndarray]:
@@ -100,10 +105,11 @@ class ThrustMap:
       grid_grad: ``(n0, n1, n2, n3, 4)`` ``dT/dz``, N per step.
       z: ``(m, 4)`` distinct projected nodes (normalised motor space, all in the
         domain), ``thrust_n`` ``(m,)`` (signed), ``power_w`` ``(m,)`` or None.
-      n_gaits: gaits evaluated to build the map.
+      n_gaits: distinct positive-half gaits of the map (evaluated, unless ``from_disk``:
+        their thrusts came from the disk cache of :func:`thrust_map`).
     """
 
-    def __init__(self, forward_model, spacing_steps: float = 1.0):
+    def __init__(self, forward_model, spacing_steps: float = 1.0, cache_key: str | None = None):
         self.spacing_steps = float(spacing_steps)
         self.axes = grid_axes(self.spacing_steps)
         shape = tuple(len(a) for a in self.axes)
@@ -116,16 +122,24 @@ class ThrustMap:
         # Each positive-half gait once; a negative-pitch node is its twin with -T.
         gaits, twin = np.unique(pos, axis=0, return_inverse=True)
         twin = twin.reshape(-1)
-        self.thrust_n = sign * _batched(forward_model.mean_thrust_n, gaits)[twin]
+        cached = _load_cached(cache_key, gaits)
+        self.from_disk = cached is not None
+        if cached is None:
+            t_pos = _batched(forward_model.mean_thrust_n, gaits)
+            p_pos = None
+            if has_power(forward_model):
+                try:
+                    p_pos = _batched(forward_model.mean_power_w, gaits)
+                except ValueError:  # declares power but cannot give it
+                    p_pos = None
+            _save_cached(cache_key, gaits, t_pos, p_pos)
+        else:
+            t_pos, p_pos = cached
+        self.thrust_n = sign * t_pos[twin]
         self.n_gaits = len(gaits)
         self.grid_thrust_n = self.thrust_n[inverse.reshape(-1)].reshape(shape)
         self.grid_grad = np.stack(np.gradient(self.grid_thrust_n, *self.axes), axis=-1)
-        self.power_w = None
-        if has_power(forward_model):
-            try:
-                self.power_w = _batched(forward_model.mean_power_w, gaits)[twin]
-            except ValueError:  # declares power but cannot give it
-                self.power_w = None
+        self.power_w = None if p_pos is None else p_pos[twin]
         self._lo = np.array([a[0] for a in self.axes])
         self._h = np.array([a[1] - a[0] for a in self.axes])
         self._n = np.array(shape)
@@ -148,15 +162,76 @@ class ThrustMap:
         return v[:, 0], v[:, 1:]
 
 
+def cache_dir() -> Path | None:
+    """Folder of the maps cached on disk: ``$FINSIM_CACHE_DIR/maps`` or ``~/.cache/finsim/maps``.
+
+    ``FINSIM_CACHE_DIR=""`` (empty) turns the disk cache off.
+    """
+    root = os.environ.get("FINSIM_CACHE_DIR")
+    if root == "":
+        return None
+    return (Path(root) if root else Path.home() / ".cache" / "finsim") / "maps"
+
+
+def _disk_key(forward_model, spacing_steps: float) -> str | None:
+    """Disk-cache key of a model's map, or None for a model without ``fingerprint()``."""
+    fp = getattr(forward_model, "fingerprint", None)
+    if not callable(fp):
+        return None
+    h = hashlib.sha256(f"{_MAP_FORMAT}/{fp()}/{float(spacing_steps)!r}/power={has_power(forward_model)}".encode())
+    return h.hexdigest()
+
+
+def _cache_file(key: str | None) -> Path | None:
+    d = cache_dir()
+    return None if key is None or d is None else d / f"map-{key[:32]}.npz"
+
+
+def _load_cached(key: str | None, gaits: np.ndarray):
+    """(thrust (g,), power (g,) or None) of the positive gaits from the disk cache, or None."""
+    path = _cache_file(key)
+    if path is None or not path.is_file():
+        return None
+    try:
+        with np.load(path) as f:
+            if f["gaits"].shape != gaits.shape or not np.array_equal(f["gaits"], gaits):
+                return None
+            power = f["power_w"] if f["power_w"].size else None
+            return f["thrust_n"].copy(), None if power is None else power.copy()
+    except (OSError, KeyError, ValueError):  # unreadable or old: rebuild
+        return None
+
+
+def _save_cached(key: str | None, gaits, thrust, power) -> None:
+    path = _cache_file(key)
+    if path is None:
+        return
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp.npz")
+        np.savez(tmp, gaits=gaits, thrust_n=thrust, power_w=np.zeros(0) if power is None else power)
+        os.replace(tmp, path)  # atomic: a concurrent reader sees the old file or the new one
+    except OSError:  # read-only home, full disk: the map works without the cache
+        return
+
+
 def thrust_map(forward_model, spacing_steps: float = 1.0) -> ThrustMap:
-    """The cached :class:`ThrustMap` of ``forward_model`` (built on first use)."""
+    """The :class:`ThrustMap` of ``forward_model``: per model object in memory, and on disk.
+
+    In memory: built once per model object (weak reference) and spacing. On disk (see
+    :func:`cache_dir`): for a model with ``fingerprint()`` (``LSTMForwardModel``: a
+    sha256 of its weights, normalisation, motor table and backend), the evaluated
+    thrusts are stored under a key of that fingerprint, the spacing and the file format,
+    so a later process loads them (~10 ms) instead of evaluating 10 530 gaits (~1 s with
+    the LSTM); the stored gaits are compared with the ones asked for before use.
+    """
     try:
         per_model = _MAP_CACHE.setdefault(forward_model, {})
     except TypeError:  # not weak-referenceable: no sharing, build each time
-        return ThrustMap(forward_model, spacing_steps)
+        return ThrustMap(forward_model, spacing_steps, _disk_key(forward_model, spacing_steps))
     key = float(spacing_steps)
     if key not in per_model:
-        per_model[key] = ThrustMap(forward_model, spacing_steps)
+        per_model[key] = ThrustMap(forward_model, spacing_steps, _disk_key(forward_model, spacing_steps))
     return per_model[key]
 
 

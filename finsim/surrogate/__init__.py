@@ -36,7 +36,8 @@ __all__ = ["CheckpointError", "DataMismatchWarning", "DNNForwardModel", "LSTMFor
 FORWARD_MODEL_NAMES = ("lstm", "default", "dnn", "analytic")
 
 
-def load(path, kind: str | None = None, backend: str = "auto", data_sha256: str | None = None):
+def load(path, kind: str | None = None, backend: str = "auto", data_sha256: str | None = None,
+         warm_up: bool = True):
     """Forward model from a checkpoint file.
 
     Args:
@@ -45,6 +46,9 @@ def load(path, kind: str | None = None, backend: str = "auto", data_sha256: str 
       backend: LSTM backend (``finsim.surrogate.infer.BACKENDS``).
       data_sha256: if given, warn (:class:`DataMismatchWarning`, both hashes named)
         when the checkpoint was trained on other data.
+      warm_up: build the LSTM's lazily built parts now (ONNX export and sessions,
+        kernel buffers; ``LSTMForwardModel.warm_up``), so the first call is as fast
+        as the rest (issue 13: the first closed-loop cycle stalled 1-2 s on the export).
 
     Raises:
       FileNotFoundError, CheckpointError: see :func:`finsim.surrogate.checkpoint.read`.
@@ -52,7 +56,10 @@ def load(path, kind: str | None = None, backend: str = "auto", data_sha256: str 
     ckpt = read(Path(path), kind=kind)
     if data_sha256 is not None:
         check_data(ckpt, data_sha256, path)
-    return from_checkpoint(ckpt, backend=backend)
+    model = from_checkpoint(ckpt, backend=backend)
+    if warm_up and callable(getattr(model, "warm_up", None)):
+        model.warm_up()
+    return model
 
 
 def load_default(backend: str = "auto") -> LSTMForwardModel:

@@ -288,6 +288,9 @@ def folded_mean_onnx_bytes(folded: FoldedMeanLSTM, opset: int = 17) -> bytes:
     return buf.getvalue()
 
 
+_ONNX_BYTES: dict[tuple, bytes] = {}  # (graph, LSTMForwardModel.fingerprint()) -> exported ONNX
+
+
 def onnx_bytes(raw: RawLSTM, opset: int = 17) -> bytes:
     """Serialise :class:`RawLSTM` to ONNX (inputs ``static``, ``angles``; output ``thrust_n``)."""
     buf = io.BytesIO()
@@ -355,6 +358,7 @@ class LSTMForwardModel(_FastFold, SymmetricForwardModel):
             raise ValueError(f"threads = {threads!r}: must be an integer >= 1 or None")
         self.threads = None if threads is None else int(threads)
         self._ort = None
+        self._fingerprint = None
         self._ort_mean = None  # (session, {batch: (x, out, io_binding)}) of FoldedMeanLSTM
         self._use_onnx_below = ONNX_BELOW if (backend == "auto" and onnxruntime_available()) else 0
         use_fused = backend == "fused" or (backend == "auto" and fused_mod.preferred())
@@ -376,8 +380,46 @@ class LSTMForwardModel(_FastFold, SymmetricForwardModel):
     def _session(self):
         """onnxruntime session of the exported :class:`RawLSTM` (thrust histories)."""
         if self._ort is None:
-            self._ort = self._new_session(onnx_bytes(self.raw))
+            key = ("raw", self.fingerprint())
+            if key not in _ONNX_BYTES:  # torch.onnx.export takes ~1-2 s: once per process and network
+                _ONNX_BYTES[key] = onnx_bytes(self.raw)
+            self._ort = self._new_session(_ONNX_BYTES[key])
         return self._ort
+
+    def fingerprint(self) -> str:
+        """sha256 of what the answers depend on: weights, z-scores, motor table, backend.
+
+        Two models with the same fingerprint give the same thrust for every gait, so it
+        keys caches of derived data (the exported ONNX graph, the ``map`` searcher's
+        thrust map on disk, :mod:`controllers.inverse.thrust_map`).
+        """
+        if self._fingerprint is None:
+            import hashlib
+
+            h = hashlib.sha256(f"LSTMForwardModel/{self.backend}/fused={self._fused is not None}".encode())
+            for name, t in sorted(self.module.state_dict().items()):
+                h.update(name.encode())
+                h.update(t.detach().cpu().numpy().astype(np.float32).tobytes())
+            for v in (self.zscore.input_mean, self.zscore.input_std, self.zscore.target_mean,
+                      self.zscore.target_std):
+                h.update(np.asarray(v, dtype=np.float64).tobytes())
+            h.update(np.ascontiguousarray(self.angles._s50, dtype=np.float64).tobytes())
+            h.update(np.ascontiguousarray(self.angles._p, dtype=np.float64).tobytes())
+            self._fingerprint = h.hexdigest()
+        return self._fingerprint
+
+    def warm_up(self) -> "LSTMForwardModel":
+        """Build every lazily built part now (ONNX sessions, kernel buffers); returns self.
+
+        The first ``thrust_history_n`` call would otherwise export the network to ONNX
+        (~1-2 s) and the first call of each path would allocate its buffers: a stall of
+        the first closed-loop cycle. :func:`finsim.surrogate.load` calls it (issue 13).
+        """
+        g = np.array([[25.0, 25.0, 1.25, 0.0]])
+        self.thrust_history_n(g)
+        for n in (1, 2, 3, 4, 8, 9):
+            self.mean_thrust_n(np.repeat(g, n, axis=0))
+        return self
 
     def _onnx_mean(self, gaits: np.ndarray, stroke: np.ndarray, pitch: np.ndarray) -> np.ndarray:
         """Mean thrust ``(n,)`` N through the :class:`FoldedMeanLSTM` session.
