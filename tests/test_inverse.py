@@ -267,9 +267,10 @@ def test_each_candidate_set_is_one_batched_call():
     r = ms.search(0.9, cur, 1.0, 0.0)
     search_batches = model.batches[n_build:]
     assert len(search_batches) == r.n_calls <= ms.max_iterations == 3
-    assert all(b <= ms.keep for b in search_batches[1:])  # one gait per live start
+    per_start = 1 + len(ms.step_scales)  # the Newton step and its scaled copies
+    assert all(b <= ms.keep * per_start for b in search_batches[1:])
     assert sum(search_batches) == r.n_evals <= (4 + 2 * (ms.n_starts + ms.n_nearest)
-                                                + ms.keep * (ms.max_iterations - 1))
+                                                + ms.keep * per_start * (ms.max_iterations - 1))
     model.batches.clear()
     r2 = make_searcher("map", model).search(0.9, cur, 1.0, 0.0)  # map cached per model
     assert len(model.batches) == r2.n_calls

@@ -46,11 +46,15 @@ Design:
    The first step of the current gait's start uses the map's interpolated thrust, so
    the start and all first steps share the first call. After the first call the
    ``keep`` best starts continue; a start stops within ``tol_n`` of the target. The
-   answer is the evaluated point of lowest loss. The steps of all starts are computed
+   answer is the evaluated point of lowest loss. With only two refinement calls the
+   Newton iterates are not always converged, so each refinement call also evaluates
+   the scaled steps ``z + a (y - z)`` for ``a`` in ``step_scales`` (0.5, 1.5): a
+   one-call line search that brought the mean losses of 3 calls to within 2 % of 6
+   calls (``docs/benchmarks.md``). The steps of all starts are computed
    together (:meth:`ThrustMapSearcher.newton_steps`, vectorised numpy).
 4. **Bounded cost**: at most ``max_iterations`` forward calls (default 3) and
-   ``4 + 2 (n_starts + n_nearest) + keep (max_iterations - 1)`` gaits (default 12) per
-   search, whatever the request. On a reversal the pitch flip of the current command
+   ``4 + 2 (n_starts + n_nearest) + keep (1 + len(step_scales)) (max_iterations - 1)``
+   gaits (default 20) per search, whatever the request. On a reversal the pitch flip of the current command
    (:func:`controllers.inverse.base.reversal_flip`) is one more start, evaluated with its
    first Newton step in the first call, so the base's separate
    :func:`~controllers.inverse.base.choose_start` call is not made
@@ -240,7 +244,8 @@ class ThrustMapSearcher(Searcher):
 
     Options: ``map_spacing_steps`` (1.0), ``n_starts`` (3), ``n_nearest`` (1),
     ``thrust_tol_n`` (0.02 N, for the nearest thrust-matching starts), ``keep`` (2),
-    ``max_iterations`` (3, forward calls per search), ``tol_n`` (1e-4 N), plus the common options of
+    ``max_iterations`` (3, forward calls per search), ``step_scales`` ((0.5, 1.5),
+    scaled Newton steps evaluated beside each refinement), ``tol_n`` (1e-4 N), plus the common options of
     :class:`~controllers.inverse.base.Searcher`. The map is built at construction
     (cached per forward model).
     """
@@ -250,7 +255,8 @@ class ThrustMapSearcher(Searcher):
 
     def __init__(self, forward_model, map_spacing_steps: float = 1.0, n_starts: int = 3,
                  n_nearest: int = 1, thrust_tol_n: float = 0.02, keep: int = 2,
-                 max_iterations: int = 3, tol_n: float = 1e-4, **common):
+                 max_iterations: int = 3, tol_n: float = 1e-4,
+                 step_scales: tuple = (0.5, 1.5), **common):
         super().__init__(forward_model, **common)
         self.map_spacing_steps = check_positive("map_spacing_steps", map_spacing_steps)
         self.n_starts = check_positive("n_starts", n_starts, integer=True, allow_zero=True)
@@ -259,6 +265,7 @@ class ThrustMapSearcher(Searcher):
         self.keep = check_positive("keep", keep, integer=True)
         self.max_iterations = check_positive("max_iterations", max_iterations, integer=True)
         self.tol_n = check_positive("tol_n", tol_n, allow_zero=True)
+        self.step_scales = tuple(check_positive("step_scales", a) for a in step_scales)
         self.map = thrust_map(forward_model, self.map_spacing_steps)
 
     def warm_starts(self, obj: Objective) -> tuple[np.ndarray, np.ndarray]:
@@ -364,10 +371,13 @@ class ThrustMapSearcher(Searcher):
             corr = ((cur_t - prev_t) - np.einsum("ij,ij->i", g, s)) / np.where(sec, ss, 1.0)
             g = g + np.where(sec, corr, 0.0)[:, None] * s
             nxt = self.newton_steps(obj, cur_z, cur_t, g)
-            loss_n, thrust_n, _, _, _ = obj.terms(nxt)  # ONE call for every live start
+            extra = [project_z(cur_z + a * (nxt - cur_z)) for a in self.step_scales]
+            loss_a, thrust_a, _, _, _ = obj.terms(np.vstack([nxt] + extra))  # ONE call for every live start
+            m = len(nxt)
+            loss_n, thrust_n = loss_a[:m], thrust_a[:m]
             n_iter += 1
-            k = int(np.argmin(loss_n))
-            if loss_n[k] < best_f:
-                best_f, best_z = float(loss_n[k]), nxt[k].copy()
+            k = int(np.argmin(loss_a))
+            if loss_a[k] < best_f:
+                best_f, best_z = float(loss_a[k]), np.vstack([nxt] + extra)[k].copy()
             prev_z, prev_t, cur_z, cur_t = cur_z, cur_t, nxt, thrust_n
         return best_z, n_iter
