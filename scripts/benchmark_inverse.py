@@ -4,15 +4,26 @@ Usage::
 
     python scripts/benchmark_inverse.py [--model lstm|dnn|analytic|PATH] [--per-set 20]
                                         [--repeats 3] [--searchers mc,hjps,gps,map,...]
+                                        [--requests paper,signed]
 
-Requests: the first ``--per-set`` requests of each of the 10 synthetic data sets of
-``finsim synthetic`` (seed 0), for w_t in {0.9, 0.95, 1.0}, each searcher chaining its
-own answers as the next current gait (as onboard). Every call is timed ``--repeats``
-times on the same inputs (deterministic: same rng seed) and the call's time is the
-minimum of its repeats (as ``timeit`` does: the machine is shared, and other processes
-only ever add time); the table gives the median and the worst over calls of those
-per-call times, and the mean / max forward calls and evaluated gaits per search (the
-load-independent cost). One torch thread.
+Requests, two kinds (``--requests``):
+
+* ``paper``: the first ``--per-set`` requests of each of the 10 synthetic data sets of
+  ``finsim synthetic`` (seed 0), 0.2..1.2 N;
+* ``signed``: closed-loop-like requests, the same step law over -1.2..1.2 N
+  (``synthetic.synthetic_requests(..., lo_n=-1.2)``), so a chain reverses the thrust
+  often (about one request in five), as the PID's braking cycles do; each reversal
+  asks for the pitch flip (``controllers.inverse.base.choose_start``).
+
+Each for w_t in {0.9, 0.95, 1.0}, each searcher chaining its own answers as the next
+current gait (as onboard). Every call is timed ``--repeats`` times on the same inputs
+(deterministic: same rng seed) and the call's time is the minimum of its repeats (as
+``timeit`` does: the machine is shared, and other processes only ever add time); the
+table gives the median, p99 and worst over calls of those per-call times, and the mean /
+max forward calls and evaluated gaits per search (the load-independent cost), and the
+searcher's construction time (the map build, or its load from the disk cache). One
+torch thread. Reference in the same run: plain ``nn.LSTM(6, 100)`` at batch 50
+(``bench_reference.py``); the load average is printed before and after.
 """
 
 from __future__ import annotations
@@ -22,10 +33,13 @@ import time
 
 import numpy as np
 
+from bench_reference import load_average, lstm_reference_ms, stats_ms
 from finsim.experiment import synthetic
 from finsim.progress import progress
 from finsim.surrogate import resolve_forward_model
 from finsim.threads import one_torch_thread
+
+RANGES = {"paper": (synthetic.REQUEST_MIN_N, synthetic.REQUEST_MAX_N), "signed": (-1.2, 1.2)}
 
 
 def main(argv=None) -> int:
@@ -36,39 +50,51 @@ def main(argv=None) -> int:
     p.add_argument("--per-set", type=int, default=20, help="requests per data set")
     p.add_argument("--repeats", type=int, default=5, help="timings per call (minimum taken)")
     p.add_argument("--searchers", default=",".join(SEARCHERS), help="comma-separated names")
+    p.add_argument("--requests", default="paper,signed", help="comma-separated: paper, signed")
     args = p.parse_args(argv)
-    if args.model != "analytic":
-        one_torch_thread()
+    one_torch_thread()
+    load0 = load_average()
     model = resolve_forward_model(args.model, "--model")
-    sets = synthetic.datasets(0, args.per_set)
+    ref = lstm_reference_ms()
     names = [n.strip() for n in args.searchers.split(",") if n.strip()]
-    lines = ["| searcher | median ms per call | worst ms per call | mean calls | max calls | max gaits | build s |",
-             "|---|---|---|---|---|---|---|"]
-    bar = progress(total=len(names) * 3 * len(sets) * args.per_set, desc="benchmark", unit="call")
-    for name in names:
-        t0 = time.perf_counter()
-        s = make_searcher(name, model)
-        build_s = time.perf_counter() - t0
-        times, calls, evals = [], [], []
-        for wt in synthetic.THRUST_WEIGHTS:
-            for k, (_, reqs) in enumerate(sets):
-                cur = synthetic.INITIAL_GAIT.copy()
-                for i, target in enumerate(reqs):
-                    ts = []
-                    for _ in range(args.repeats):
-                        rng = np.random.default_rng([k, i])
-                        t1 = time.perf_counter()
-                        r = s.search(float(target), cur, wt, 1 - wt, rng=rng)
-                        ts.append(time.perf_counter() - t1)
-                    times.append(1e3 * min(ts))
-                    calls.append(r.n_calls)
-                    evals.append(r.n_evals)
-                    cur = r.gait
-                    bar.update(1)
-        lines.append(f"| {name} | {np.median(times):.2f} | {np.max(times):.2f} | "
-                     f"{np.mean(calls):.1f} | {np.max(calls)} | {np.max(evals)} | {build_s:.2f} |")
+    kinds = [k.strip() for k in args.requests.split(",") if k.strip()]
+    lines = ["| requests | searcher | median ms | p99 ms | worst ms | mean calls | max calls | "
+             "max gaits | reversals | build s |", "|---|---|---|---|---|---|---|---|---|---|"]
+    bar = progress(total=len(names) * len(kinds) * 3 * 10 * args.per_set, desc="benchmark", unit="call")
+    for kind in kinds:
+        lo, hi = RANGES[kind]
+        sets = [(dt, synthetic.synthetic_requests(dt, args.per_set, np.random.default_rng([0, k]), lo, hi))
+                for k, dt in enumerate(synthetic.DT_MAX_N)]
+        for name in names:
+            t0 = time.perf_counter()
+            s = make_searcher(name, model)
+            build_s = time.perf_counter() - t0
+            times, calls, evals, n_rev = [], [], [], 0
+            for wt in synthetic.THRUST_WEIGHTS:
+                for k, (_, reqs) in enumerate(sets):
+                    cur = synthetic.INITIAL_GAIT.copy()
+                    for i, target in enumerate(reqs):
+                        n_rev += int(np.sign(target) != np.sign(cur[1]))
+                        ts = []
+                        for _ in range(args.repeats):
+                            rng = np.random.default_rng([k, i])
+                            t1 = time.perf_counter()
+                            r = s.search(float(target), cur, wt, 1 - wt, rng=rng)
+                            ts.append(time.perf_counter() - t1)
+                        times.append(1e3 * min(ts))
+                        calls.append(r.n_calls)
+                        evals.append(r.n_evals)
+                        cur = r.gait
+                        bar.update(1)
+            med, p99, worst = stats_ms(times)
+            lines.append(f"| {kind} | {name} | {med:.3f} | {p99:.3f} | {worst:.3f} | "
+                         f"{np.mean(calls):.2f} | {np.max(calls)} | {np.max(evals)} | {n_rev} | {build_s:.2f} |")
     bar.close()
-    print(f"model: {args.model}; {len(times)} calls per searcher; {args.repeats} repeats each")
+    ref2 = lstm_reference_ms()
+    print(f"model: {args.model}; {len(times)} calls per searcher and request kind; "
+          f"{args.repeats} repeats each (minimum); load average {load0} before, {load_average()} after")
+    print(f"reference, same run: nn.LSTM(6, 100) at batch 50, one thread: median {ref[0]:.3f} ms "
+          f"(p99 {ref[1]:.3f}) before, {ref2[0]:.3f} ms (p99 {ref2[1]:.3f}) after")
     print("\n".join(lines))
     return 0
 
