@@ -10,6 +10,7 @@ from __future__ import annotations
 import os
 import time
 
+import finsim  # noqa: F401  (first: pins the native thread pools before numpy loads them)
 import numpy as np
 
 

@@ -14,13 +14,13 @@ the load average.
 
 from __future__ import annotations
 
+from bench_reference import load_average, lstm_reference_ms  # noqa: I001  (first: pins thread pools)
 import argparse
 import sys
 import time
 
 import numpy as np
 
-from bench_reference import load_average, lstm_reference_ms
 
 
 def main(argv=None) -> int:

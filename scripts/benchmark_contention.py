@@ -15,6 +15,7 @@ reference; issue 13 asks for at most 2.5x with two competitors on two cores.
 
 from __future__ import annotations
 
+from bench_reference import load_average, lstm_reference_ms  # noqa: I001  (first: pins thread pools)
 import argparse
 import subprocess
 import sys
@@ -22,7 +23,6 @@ import time
 
 import numpy as np
 
-from bench_reference import load_average, lstm_reference_ms
 
 SPIN = "while True: pass"
 

@@ -28,12 +28,12 @@ torch thread. Reference in the same run: plain ``nn.LSTM(6, 100)`` at batch 50
 
 from __future__ import annotations
 
+from bench_reference import load_average, lstm_reference_ms, stats_ms  # noqa: I001  (first: pins thread pools)
 import argparse
 import time
 
 import numpy as np
 
-from bench_reference import load_average, lstm_reference_ms, stats_ms
 from finsim.experiment import synthetic
 from finsim.progress import progress
 from finsim.surrogate import resolve_forward_model
