@@ -107,6 +107,7 @@ class PositionKalman:
         self.kf.H = np.array([[1.0, 0.0]])
         self.kf.R = np.array([[self.config.position_noise_m**2]])
         self.time_s = 0.0
+        self._models: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self.reset(0.0, 0.0)
 
     def reset(self, position_m: float, time_s: float, velocity_m_s: float = 0.0) -> None:
@@ -116,12 +117,41 @@ class PositionKalman:
         self.kf.P = np.diag([c.initial_position_std_m**2, c.initial_velocity_std_m_s**2])
         self.time_s = float(time_s)
 
+    def _model(self, dt_s: float):
+        """``(F, B, Q)`` over ``dt_s``, kept per interval (the sensor's is one or two values)."""
+        m = self._models.get(dt_s)
+        if m is None:
+            if len(self._models) > 64:
+                self._models.clear()
+            F, B = transition(dt_s)
+            m = self._models[dt_s] = (F, B, process_noise(dt_s, self.config.accel_noise_psd_m2_s3))
+        return m
+
+    # The predict and update below are filterpy's ``KalmanFilter.predict(u, B, F, Q)`` and
+    # ``update(z)`` (filterpy 1.4.5) with the same numpy calls on the same operands in the
+    # same order, so the estimates are bit-identical (tests/test_estimation.py compares them
+    # with filterpy's own methods), without its per-call bookkeeping (prior/posterior
+    # copies, a deepcopy of z, likelihood resets): the closed loop calls them once per
+    # position sample, ~30 times a cycle.
     def _predict(self, dt_s: float, accel_m_s2: float) -> None:
         if dt_s <= 0:
             return
-        F, B = transition(dt_s)
-        self.kf.predict(u=np.array([[accel_m_s2]]), B=B, F=F,
-                        Q=process_noise(dt_s, self.config.accel_noise_psd_m2_s3))
+        F, B, Q = self._model(dt_s)
+        kf = self.kf
+        kf.x = np.dot(F, kf.x) + np.dot(B, np.array([[accel_m_s2]]))
+        kf.P = kf._alpha_sq * np.dot(np.dot(F, kf.P), F.T) + Q
+
+    def _update(self, z_m: float) -> None:
+        kf = self.kf
+        H, R = kf.H, kf.R
+        y = np.array([[z_m]]) - np.dot(H, kf.x)
+        PHT = np.dot(kf.P, H.T)
+        S = np.dot(H, PHT) + R
+        K = np.dot(PHT, np.linalg.inv(S))
+        kf.x = kf.x + np.dot(K, y)
+        I_KH = kf._I - np.dot(K, H)
+        kf.P = np.dot(np.dot(I_KH, kf.P), I_KH.T) + np.dot(np.dot(K, R), K.T)
+        kf.K, kf.y, kf.S = K, y, S
 
     def update_samples(self, times_s, positions_m, accel_m_s2=0.0) -> None:
         """Predict to each sample time and update with its reading.
@@ -150,10 +180,10 @@ class PositionKalman:
                 f"PositionKalman.update_samples: sample times must increase from the filter time "
                 f"{self.time_s:g} s; got {t[:3]}..."
             )
-        for tk, zk, ak in zip(t, z, a):
+        for tk, zk, ak in zip(t.tolist(), z.tolist(), a.tolist()):
             self._predict(tk - self.time_s, ak)
-            self.kf.update(np.array([[zk]]))
-            self.time_s = float(tk)
+            self._update(zk)
+            self.time_s = tk
 
     def predict_to(self, time_s: float, accel_m_s2: float = 0.0) -> None:
         """Advance the estimate (without a measurement) to ``time_s``."""

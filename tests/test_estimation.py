@@ -109,3 +109,32 @@ def test_samples_going_backwards_raise():
     kf.reset(0.0, 1.0)
     with pytest.raises(ValueError, match="increase"):
         kf.update_samples([0.5], [0.0])
+
+
+def test_update_samples_is_bit_identical_to_filterpy():
+    # PositionKalman runs filterpy's predict/update arithmetic itself (no bookkeeping);
+    # filterpy's own methods on the same sequence must give the same bits.
+    from filterpy.kalman import KalmanFilter
+
+    from controllers.estimation import PositionKalman, process_noise, transition
+
+    rng = np.random.default_rng(7)
+    kf = PositionKalman()
+    kf.reset(0.3, 0.0)
+    ref = KalmanFilter(dim_x=2, dim_z=1, dim_u=1)
+    ref.H = np.array([[1.0, 0.0]])
+    ref.R = np.array([[kf.config.position_noise_m ** 2]])
+    ref.x = kf.kf.x.copy()
+    ref.P = kf.kf.P.copy()
+    t_prev = 0.0
+    times = np.cumsum(rng.choice([0.024, 0.024, 0.036], size=200))
+    for tk in times:
+        zk, ak = float(rng.normal(0.3, 0.05)), float(rng.normal(0.0, 0.2))
+        kf.update_samples([tk], [zk], accel_m_s2=ak)
+        F, B = transition(tk - t_prev)
+        ref.predict(u=np.array([[ak]]), B=B, F=F, Q=process_noise(tk - t_prev, kf.config.accel_noise_psd_m2_s3))
+        ref.update(np.array([[zk]]))
+        t_prev = tk
+        np.testing.assert_array_equal(kf.kf.x, ref.x)
+        np.testing.assert_array_equal(kf.kf.P, ref.P)
+        np.testing.assert_array_equal(kf.gain, ref.K)
