@@ -29,6 +29,7 @@ least-squares straight-line fit of the samples (tested).
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 from filterpy.kalman import KalmanFilter
@@ -165,6 +166,22 @@ class PositionKalman:
         Raises:
           ValueError: mismatched shapes, non-finite readings or times going backwards.
         """
+        if (isinstance(times_s, (list, tuple)) and isinstance(positions_m, (list, tuple))
+                and len(times_s) == 1 == len(positions_m) and isinstance(accel_m_s2, (int, float))
+                and isinstance(times_s[0], (int, float)) and isinstance(positions_m[0], (int, float))):
+            # One sample as the closed loop gives it: the same checks and arithmetic, no arrays.
+            tk, zk, ak = float(times_s[0]), float(positions_m[0]), float(accel_m_s2)
+            if not (math.isfinite(tk) and math.isfinite(zk) and math.isfinite(ak)):
+                raise ValueError("PositionKalman.update_samples: times, readings and accelerations must be finite")
+            if tk < self.time_s - 1e-12:
+                raise ValueError(
+                    f"PositionKalman.update_samples: sample times must increase from the filter time "
+                    f"{self.time_s:g} s; got [{tk}]..."
+                )
+            self._predict(tk - self.time_s, ak)
+            self._update(zk)
+            self.time_s = tk
+            return
         t = np.atleast_1d(np.asarray(times_s, dtype=float))
         z = np.atleast_1d(np.asarray(positions_m, dtype=float))
         a = np.broadcast_to(np.asarray(accel_m_s2, dtype=float), t.shape)

@@ -128,9 +128,12 @@ def test_update_samples_is_bit_identical_to_filterpy():
     ref.P = kf.kf.P.copy()
     t_prev = 0.0
     times = np.cumsum(rng.choice([0.024, 0.024, 0.036], size=200))
-    for tk in times:
+    for i, tk in enumerate(times):
         zk, ak = float(rng.normal(0.3, 0.05)), float(rng.normal(0.0, 0.2))
-        kf.update_samples([tk], [zk], accel_m_s2=ak)
+        if i % 2:  # the one-sample fast path (lists of floats) and the array path alike
+            kf.update_samples([tk], [zk], accel_m_s2=ak)
+        else:
+            kf.update_samples(np.array([tk]), np.array([zk]), accel_m_s2=np.array(ak))
         F, B = transition(tk - t_prev)
         ref.predict(u=np.array([[ak]]), B=B, F=F, Q=process_noise(tk - t_prev, kf.config.accel_noise_psd_m2_s3))
         ref.update(np.array([[zk]]))
@@ -138,3 +141,14 @@ def test_update_samples_is_bit_identical_to_filterpy():
         np.testing.assert_array_equal(kf.kf.x, ref.x)
         np.testing.assert_array_equal(kf.kf.P, ref.P)
         np.testing.assert_array_equal(kf.gain, ref.K)
+
+
+def test_one_sample_path_checks_like_the_array_path():
+    from controllers.estimation import PositionKalman
+
+    kf = PositionKalman()
+    kf.reset(0.0, 1.0)
+    with pytest.raises(ValueError, match="finite"):
+        kf.update_samples([1.1], [float("nan")])
+    with pytest.raises(ValueError, match="increase"):
+        kf.update_samples([0.5], [0.0])
