@@ -259,6 +259,18 @@ class Objective:
         cache = self._cache
         return np.array([k in cache for k in self.keys(np.atleast_2d(z))], dtype=bool)
 
+    def forget(self, keys) -> None:
+        """Undo the evaluation of points by their cache keys (:meth:`keys`): drop them, uncount them.
+
+        For speculative evaluation (``controllers.inverse.pattern``): points evaluated
+        ahead of need and then not needed leave the cache and ``n_evals`` as if they had
+        never been asked, so the budget and a later request of them are as without the
+        speculation. The forward call stays counted in ``n_calls`` (it was made anyway).
+        """
+        for k in keys:
+            if self._cache.pop(k, None) is not None:
+                self.n_evals -= 1
+
     def seed(self, z, thrust_n) -> None:
         """Enter known thrusts (N, signed) of normalised motor-space points ``(k, 4)`` in the cache.
 

@@ -123,8 +123,12 @@ class PatternSearcher(Searcher):
     search_upon_failure = False
 
     def __init__(self, forward_model, mesh: float = 3.0, precision: float = 0.375,
-                 mesh_divider: float = 2.0, line_batch: int = 4, **common):
+                 mesh_divider: float = 2.0, line_batch: int = 4, speculative_poll: bool = True,
+                 **common):
         super().__init__(forward_model, **common)
+        if not isinstance(speculative_poll, bool):
+            raise ValueError(f"speculative_poll = {speculative_poll!r}: must be True or False")
+        self.speculative_poll = speculative_poll
         self.mesh = check_positive("mesh", mesh)
         self.precision = check_positive("precision", precision)
         self.mesh_divider = check_positive("mesh_divider", mesh_divider)
@@ -158,7 +162,9 @@ class PatternSearcher(Searcher):
                 x, fx, _ = walk(obj, x, fx, x - x_prev, self.line_batch)
                 continue
             if self.search_upon_failure and not obj.exhausted:
-                moved, x, fx = self._search_upon_failure(obj, x, fx, poll, fp)
+                m_next = m / self.mesh_divider
+                nxt = m_next >= self.precision * (1.0 - 1e-9)
+                moved, x, fx = self._search_upon_failure(obj, x, fx, poll, fp, m_next if nxt else None)
                 if moved:
                     continue
             m /= self.mesh_divider
@@ -179,8 +185,20 @@ class PatternSearcher(Searcher):
             f[ok] = obj.evaluate(z[ok])
         return f
 
-    def _search_upon_failure(self, obj: Objective, x, fx, poll, fp):
-        """The paper's Algorithm 2 after a failed poll; returns ``(moved, x, fx)``."""
+    def _search_upon_failure(self, obj: Objective, x, fx, poll, fp, m_next: float | None = None):
+        """The paper's Algorithm 2 after a failed poll; returns ``(moved, x, fx)``.
+
+        Speculative poll (``speculative_poll``, GPS): when Algorithm 2 fails the next step
+        is the poll around the same ``x`` on the refined mesh ``m_next``, known now; its
+        points join the call of Algorithm 2's first steps. If Algorithm 2 moves instead,
+        the points evaluated only for that poll are forgotten (:meth:`Objective.forget`):
+        cache and ``n_evals`` are then as without speculation. Speculation is used only
+        while the budget cannot run out within this call and the next poll
+        (``n_evals + 3 + 8 < max_evals``), so every ``exhausted`` check sees what it
+        would without it. The answers are the same as without speculation for a forward
+        model whose value for a gait does not depend on the batch it comes in
+        (``tests/test_inverse_speculative.py`` checks the gaits on recorded requests).
+        """
         n_k = 4
         u = np.zeros((n_k, 4))
         inc = np.zeros(n_k)
@@ -200,9 +218,24 @@ class PatternSearcher(Searcher):
         # v_j = sum of the j + 1 smallest-increase directions, j = n_k - 1 .. 1
         vs = [u[order[: j + 1]].sum(axis=0) for j in range(n_k - 1, 0, -1)]
         first = project_z(x[None] + np.asarray(vs))  # (3, 4)
+        spec_keys = []
+        if (self.speculative_poll and m_next is not None
+                and obj.n_evals + len(first) + len(POLL_DIRECTIONS) < obj.max_evals):
+            spec = project_z(x + m_next * POLL_DIRECTIONS)  # the poll that follows a failure
+            ok = _can_improve(obj, first, fx)  # the first steps evaluated without speculation
+            taken = set(obj.keys(first[ok]))
+            rows = []
+            for row, k in zip(spec, obj.keys(spec)):
+                if k not in taken and k not in obj._cache:
+                    taken.add(k)
+                    spec_keys.append(k)
+                    rows.append(row)
+            if rows:  # exact points (not their rounded keys), one call with the first steps
+                obj.evaluate(np.vstack([first[ok], np.asarray(rows)]))
         f_first = self._evaluate_if_can_improve(obj, first, fx)
         for v, y, fy in zip(vs, first, f_first):
             if fy < fx - _IMPROVE:
+                obj.forget(spec_keys)  # the refined poll is not next: as if never asked
                 y, fy, _ = walk(obj, y, float(fy), v, self.line_batch)
                 return True, y, fy
         return False, x, fx
