@@ -278,10 +278,14 @@ def test_each_candidate_set_is_one_batched_call():
 
 def test_evaluated_points_are_cached_within_a_search():
     model = SurfaceModel()
-    s = make_searcher("gps", model)
+    # without the speculative poll, whose forgotten points are evaluated but not counted
+    s = make_searcher("gps", model, speculative_poll=False)
     r = s.search(1.0, np.array([20.0, 20.0, 1.0, 0.0]), 0.95, 0.05)
     assert sum(model.batches) == r.n_evals
     assert r.n_evals < 8 * r.n_iterations + 4 * r.n_calls  # far fewer than without the cache
+    model.batches.clear()
+    r2 = make_searcher("gps", model).search(1.0, np.array([20.0, 20.0, 1.0, 0.0]), 0.95, 0.05)
+    assert r2.n_evals == r.n_evals and sum(model.batches) >= r2.n_evals and r2.n_calls <= r.n_calls
 
 
 class LinearModel:
