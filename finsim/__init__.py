@@ -41,3 +41,7 @@ class _SourceTreeFinder(importlib.abc.MetaPathFinder):
 if (_SOURCE_CONTROLLERS / "__init__.py").is_file() and not any(
         isinstance(f, _SourceTreeFinder) for f in sys.meta_path):
     sys.meta_path.append(_SourceTreeFinder())
+
+from finsim.threads import pin_native_pools as _pin_native_pools  # noqa: E402
+
+_pin_native_pools()  # one thread per native pool unless the environment asks (finsim/threads.py)

@@ -266,9 +266,11 @@ def test_each_candidate_set_is_one_batched_call():
     assert sum(model.batches) == ms.map.n_gaits and max(model.batches) <= 4096  # map, once
     r = ms.search(0.9, cur, 1.0, 0.0)
     search_batches = model.batches[n_build:]
-    assert len(search_batches) == r.n_calls <= 1 + ms.max_iterations
-    assert all(b <= ms.keep for b in search_batches[1:])  # one gait per live start
-    assert sum(search_batches) == r.n_evals <= 1 + ms.n_starts + ms.n_nearest + ms.keep * 6
+    assert len(search_batches) == r.n_calls <= ms.max_iterations == 3
+    per_start = 1 + len(ms.step_scales)  # the Newton step and its scaled copies
+    assert all(b <= ms.keep * per_start for b in search_batches[1:])
+    assert sum(search_batches) == r.n_evals <= (4 + 2 * (ms.n_starts + ms.n_nearest)
+                                                + ms.keep * per_start * (ms.max_iterations - 1))
     model.batches.clear()
     r2 = make_searcher("map", model).search(0.9, cur, 1.0, 0.0)  # map cached per model
     assert len(model.batches) == r2.n_calls
@@ -276,10 +278,14 @@ def test_each_candidate_set_is_one_batched_call():
 
 def test_evaluated_points_are_cached_within_a_search():
     model = SurfaceModel()
-    s = make_searcher("gps", model)
+    # without the speculative poll, whose forgotten points are evaluated but not counted
+    s = make_searcher("gps", model, speculative_poll=False)
     r = s.search(1.0, np.array([20.0, 20.0, 1.0, 0.0]), 0.95, 0.05)
     assert sum(model.batches) == r.n_evals
     assert r.n_evals < 8 * r.n_iterations + 4 * r.n_calls  # far fewer than without the cache
+    model.batches.clear()
+    r2 = make_searcher("gps", model).search(1.0, np.array([20.0, 20.0, 1.0, 0.0]), 0.95, 0.05)
+    assert r2.n_evals == r.n_evals and sum(model.batches) >= r2.n_evals and r2.n_calls <= r.n_calls
 
 
 class LinearModel:
@@ -315,3 +321,36 @@ def test_map_on_a_linear_surface_lands_on_the_nearest_level_set_point():
     r = s.search(target, cur, 0.95, 0.05)
     np.testing.assert_allclose(r.gait, expect, atol=1e-9)
     assert r.thrust_loss_n < 1e-12
+
+
+class FingerprintedLinear(LinearModel):
+    """:class:`LinearModel` that names itself, so its map may be cached on disk."""
+
+    def __init__(self):
+        self.calls = 0
+
+    def fingerprint(self):
+        return "linear-test-surface"
+
+    def mean_thrust_n(self, gaits):
+        self.calls += 1
+        return super().mean_thrust_n(gaits)
+
+
+def test_map_disk_cache_gives_the_same_map_without_forward_calls(tmp_path, monkeypatch):
+    from finsim.controllers.inverse.thrust_map import ThrustMap, thrust_map
+
+    monkeypatch.setenv("FINSIM_CACHE_DIR", str(tmp_path))
+    first = FingerprintedLinear()
+    built = thrust_map(first)
+    assert first.calls > 0 and not built.from_disk
+    assert len(list((tmp_path / "maps").glob("map-*.npz"))) == 1
+    second = FingerprintedLinear()
+    loaded = thrust_map(second)
+    assert second.calls == 0 and loaded.from_disk
+    np.testing.assert_array_equal(loaded.grid_thrust_n, built.grid_thrust_n)
+    np.testing.assert_array_equal(loaded.z, built.z)
+    # another fingerprint, or the cache turned off: built again
+    monkeypatch.setenv("FINSIM_CACHE_DIR", "")
+    third = FingerprintedLinear()
+    assert not ThrustMap(third).from_disk and third.calls > 0

@@ -141,3 +141,19 @@ def test_free_turn_pricing_measures_l_k_from_the_flipped_command():
     assert r.thrust_n < -1.1 and r.kinematic_loss < 3.0
     with pytest.raises(ValueError, match="reversal = 'free'"):
         make_searcher("gps", SurfaceModel(), reversal="free")
+
+
+def test_map_makes_at_most_three_calls_on_signed_chains_with_reversals():
+    # The own searcher's bound (issue 13): the reversal's pitch flip shares the first call.
+    model = SurfaceModel()
+    s = make_searcher("map", model)
+    rng = np.random.default_rng(4)
+    for w_t in (0.9, 0.95, 1.0):
+        cur, n_rev = CURRENT.copy(), 0
+        for target in rng.uniform(-1.2, 1.2, size=40):
+            n_rev += np.sign(target) != np.sign(cur[1])
+            model.batches.clear()
+            r = s.search(float(target), cur, w_t, 1 - w_t)
+            assert r.n_calls == len(model.batches) <= 3
+            cur = r.gait
+        assert n_rev >= 10  # the chain does reverse, often

@@ -11,7 +11,8 @@ choose warm starts and to know the thrust gradient everywhere without evaluating
 
 Design:
 
-1. **Thrust map** (once per forward model, cached on the model object): the regular
+1. **Thrust map** (once per forward model: cached on the model object, and on disk
+   keyed by the model's fingerprint, :func:`thrust_map`): the regular
    grid of the normalised motor box ``MOTOR_LOWER..MOTOR_UPPER`` (both thrust signs,
    ``finsim.gait.to_motor``) with ``map_spacing_steps`` (default 1 step) along every
    axis (12 x 23 x 11 x 9 = 27 324 nodes). Only in-domain gaits are evaluated: each
@@ -45,26 +46,41 @@ Design:
    The first step of the current gait's start uses the map's interpolated thrust, so
    the start and all first steps share the first call. After the first call the
    ``keep`` best starts continue; a start stops within ``tol_n`` of the target. The
-   answer is the evaluated point of lowest loss.
-4. **Bounded cost**: at most ``1 + max_iterations`` calls (default 7) and
-   ``1 + n_starts + n_nearest + keep * max_iterations`` gaits (default 17) per search,
-   whatever the request.
+   answer is the evaluated point of lowest loss. With only two refinement calls the
+   Newton iterates are not always converged, so each refinement call also evaluates
+   the scaled steps ``z + a (y - z)`` for ``a`` in ``step_scales`` (0.5, 1.5): a
+   one-call line search that brought the mean losses of 3 calls to within 2 % of 6
+   calls (``docs/benchmarks.md``). The steps of all starts are computed
+   together (:meth:`ThrustMapSearcher.newton_steps`, vectorised numpy).
+4. **Bounded cost**: at most ``max_iterations`` forward calls (default 3) and
+   ``4 + 2 (n_starts + n_nearest) + keep (1 + len(step_scales)) (max_iterations - 1)``
+   gaits (default 20) per search, whatever the request. On a reversal the pitch flip of the current command
+   (:func:`finsim.controllers.inverse.base.reversal_flip`) is one more start, evaluated with its
+   first Newton step in the first call, so the base's separate
+   :func:`~finsim.controllers.inverse.base.choose_start` call is not made
+   (``flip_in_first_call``). Why 3: with the LSTM a call costs ~40 us plus ~33 us per
+   gait, so three calls of a dozen gaits leave room for the searcher's own numpy work
+   within 1 ms (issue 13; ``docs/benchmarks.md`` has the losses before and after).
 
 Domain: every evaluated point is projected (``finsim.gait.project_motor``).
 """
 
 from __future__ import annotations
 
+import hashlib
+import os
 import weakref
+from pathlib import Path
 
 import numpy as np
 
-from finsim.controllers.inverse.base import Searcher, check_positive
+from finsim.controllers.inverse.base import Searcher, check_positive, reversal_flip
 from finsim.controllers.inverse.loss import ForwardModelError, Objective, has_power, motor_to_positive, project_z
 from finsim import gait as gait_mod
 
 _MAP_CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 _BUILD_BATCH = 4096  # gaits per forward call while building the map
+_MAP_FORMAT = "finsim-map-1"  # part of the disk-cache key: change it when the stored values change
 
 
 def grid_axes(spacing_steps: float) -> list[np.ndarray]:
@@ -93,10 +109,11 @@ class ThrustMap:
       grid_grad: ``(n0, n1, n2, n3, 4)`` ``dT/dz``, N per step.
       z: ``(m, 4)`` distinct projected nodes (normalised motor space, all in the
         domain), ``thrust_n`` ``(m,)`` (signed), ``power_w`` ``(m,)`` or None.
-      n_gaits: gaits evaluated to build the map.
+      n_gaits: distinct positive-half gaits of the map (evaluated, unless ``from_disk``:
+        their thrusts came from the disk cache of :func:`thrust_map`).
     """
 
-    def __init__(self, forward_model, spacing_steps: float = 1.0):
+    def __init__(self, forward_model, spacing_steps: float = 1.0, cache_key: str | None = None):
         self.spacing_steps = float(spacing_steps)
         self.axes = grid_axes(self.spacing_steps)
         shape = tuple(len(a) for a in self.axes)
@@ -109,23 +126,30 @@ class ThrustMap:
         # Each positive-half gait once; a negative-pitch node is its twin with -T.
         gaits, twin = np.unique(pos, axis=0, return_inverse=True)
         twin = twin.reshape(-1)
-        thrust = _batched(forward_model.mean_thrust_n, gaits)
-        if not np.all(np.isfinite(thrust)):  # a NaN map would steer every search (issue 12)
-            bad = np.flatnonzero(~np.isfinite(thrust))
-            raise ForwardModelError(
-                f"forward model {type(forward_model).__name__}.mean_thrust_n returned {len(bad)} "
-                f"non-finite value(s) for {len(gaits)} gait(s) of the thrust map ({', '.join(gait_mod.COLUMNS)}"
-                f"): first {gaits[bad[0]]} -> {thrust[bad[0]]}")
-        self.thrust_n = sign * thrust[twin]
+        cached = _load_cached(cache_key, gaits)
+        self.from_disk = cached is not None
+        if cached is None:
+            t_pos = _batched(forward_model.mean_thrust_n, gaits)
+            if not np.all(np.isfinite(t_pos)):  # a NaN map would steer every search (issue 12)
+                bad = np.flatnonzero(~np.isfinite(t_pos))
+                raise ForwardModelError(
+                    f"forward model {type(forward_model).__name__}.mean_thrust_n returned {len(bad)} "
+                    f"non-finite value(s) for {len(gaits)} gait(s) of the thrust map "
+                    f"({', '.join(gait_mod.COLUMNS)}): first {gaits[bad[0]]} -> {t_pos[bad[0]]}")
+            p_pos = None
+            if has_power(forward_model):
+                try:
+                    p_pos = _batched(forward_model.mean_power_w, gaits)
+                except ValueError:  # declares power but cannot give it
+                    p_pos = None
+            _save_cached(cache_key, gaits, t_pos, p_pos)
+        else:
+            t_pos, p_pos = cached
+        self.thrust_n = sign * t_pos[twin]
         self.n_gaits = len(gaits)
         self.grid_thrust_n = self.thrust_n[inverse.reshape(-1)].reshape(shape)
         self.grid_grad = np.stack(np.gradient(self.grid_thrust_n, *self.axes), axis=-1)
-        self.power_w = None
-        if has_power(forward_model):
-            try:
-                self.power_w = _batched(forward_model.mean_power_w, gaits)[twin]
-            except ValueError:  # declares power but cannot give it
-                self.power_w = None
+        self.power_w = None if p_pos is None else p_pos[twin]
         self._lo = np.array([a[0] for a in self.axes])
         self._h = np.array([a[1] - a[0] for a in self.axes])
         self._n = np.array(shape)
@@ -134,6 +158,7 @@ class ThrustMap:
                                       axis=-1).reshape(-1, 5)
         self._bits = np.array([[(c >> b) & 1 for b in range(4)] for c in range(16)])  # (16, 4)
         self._strides = np.array([int(np.prod(shape[a + 1:])) for a in range(4)])
+        self.z_sq = np.einsum("ij,ij->i", self.z, self.z)  # (m,) |z|^2, for the starts' L_k
 
     def interpolate(self, z) -> tuple[np.ndarray, np.ndarray]:
         """Multilinear interpolation at normalised points ``(k, 4)``: thrust ``(k,)``, grad ``(k, 4)``."""
@@ -147,15 +172,76 @@ class ThrustMap:
         return v[:, 0], v[:, 1:]
 
 
+def cache_dir() -> Path | None:
+    """Folder of the maps cached on disk: ``$FINSIM_CACHE_DIR/maps`` or ``~/.cache/finsim/maps``.
+
+    ``FINSIM_CACHE_DIR=""`` (empty) turns the disk cache off.
+    """
+    root = os.environ.get("FINSIM_CACHE_DIR")
+    if root == "":
+        return None
+    return (Path(root) if root else Path.home() / ".cache" / "finsim") / "maps"
+
+
+def _disk_key(forward_model, spacing_steps: float) -> str | None:
+    """Disk-cache key of a model's map, or None for a model without ``fingerprint()``."""
+    fp = getattr(forward_model, "fingerprint", None)
+    if not callable(fp):
+        return None
+    h = hashlib.sha256(f"{_MAP_FORMAT}/{fp()}/{float(spacing_steps)!r}/power={has_power(forward_model)}".encode())
+    return h.hexdigest()
+
+
+def _cache_file(key: str | None) -> Path | None:
+    d = cache_dir()
+    return None if key is None or d is None else d / f"map-{key[:32]}.npz"
+
+
+def _load_cached(key: str | None, gaits: np.ndarray):
+    """(thrust (g,), power (g,) or None) of the positive gaits from the disk cache, or None."""
+    path = _cache_file(key)
+    if path is None or not path.is_file():
+        return None
+    try:
+        with np.load(path) as f:
+            if f["gaits"].shape != gaits.shape or not np.array_equal(f["gaits"], gaits):
+                return None
+            power = f["power_w"] if f["power_w"].size else None
+            return f["thrust_n"].copy(), None if power is None else power.copy()
+    except (OSError, KeyError, ValueError):  # unreadable or old: rebuild
+        return None
+
+
+def _save_cached(key: str | None, gaits, thrust, power) -> None:
+    path = _cache_file(key)
+    if path is None:
+        return
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp.npz")
+        np.savez(tmp, gaits=gaits, thrust_n=thrust, power_w=np.zeros(0) if power is None else power)
+        os.replace(tmp, path)  # atomic: a concurrent reader sees the old file or the new one
+    except OSError:  # read-only home, full disk: the map works without the cache
+        return
+
+
 def thrust_map(forward_model, spacing_steps: float = 1.0) -> ThrustMap:
-    """The cached :class:`ThrustMap` of ``forward_model`` (built on first use)."""
+    """The :class:`ThrustMap` of ``forward_model``: per model object in memory, and on disk.
+
+    In memory: built once per model object (weak reference) and spacing. On disk (see
+    :func:`cache_dir`): for a model with ``fingerprint()`` (``LSTMForwardModel``: a
+    sha256 of its weights, normalisation, motor table and backend), the evaluated
+    thrusts are stored under a key of that fingerprint, the spacing and the file format,
+    so a later process loads them (~10 ms) instead of evaluating 10 530 gaits (~1 s with
+    the LSTM); the stored gaits are compared with the ones asked for before use.
+    """
     try:
         per_model = _MAP_CACHE.setdefault(forward_model, {})
     except TypeError:  # not weak-referenceable: no sharing, build each time
-        return ThrustMap(forward_model, spacing_steps)
+        return ThrustMap(forward_model, spacing_steps, _disk_key(forward_model, spacing_steps))
     key = float(spacing_steps)
     if key not in per_model:
-        per_model[key] = ThrustMap(forward_model, spacing_steps)
+        per_model[key] = ThrustMap(forward_model, spacing_steps, _disk_key(forward_model, spacing_steps))
     return per_model[key]
 
 
@@ -164,16 +250,19 @@ class ThrustMapSearcher(Searcher):
 
     Options: ``map_spacing_steps`` (1.0), ``n_starts`` (3), ``n_nearest`` (1),
     ``thrust_tol_n`` (0.02 N, for the nearest thrust-matching starts), ``keep`` (2),
-    ``max_iterations`` (6), ``tol_n`` (1e-4 N), plus the common options of
+    ``max_iterations`` (3, forward calls per search), ``step_scales`` ((0.5, 1.5),
+    scaled Newton steps evaluated beside each refinement), ``tol_n`` (1e-4 N), plus the common options of
     :class:`~finsim.controllers.inverse.base.Searcher`. The map is built at construction
     (cached per forward model).
     """
 
     name = "map"
+    flip_in_first_call = True
 
     def __init__(self, forward_model, map_spacing_steps: float = 1.0, n_starts: int = 3,
                  n_nearest: int = 1, thrust_tol_n: float = 0.02, keep: int = 2,
-                 max_iterations: int = 6, tol_n: float = 1e-4, **common):
+                 max_iterations: int = 3, tol_n: float = 1e-4,
+                 step_scales: tuple = (0.5, 1.5), **common):
         super().__init__(forward_model, **common)
         self.map_spacing_steps = check_positive("map_spacing_steps", map_spacing_steps)
         self.n_starts = check_positive("n_starts", n_starts, integer=True, allow_zero=True)
@@ -182,75 +271,94 @@ class ThrustMapSearcher(Searcher):
         self.keep = check_positive("keep", keep, integer=True)
         self.max_iterations = check_positive("max_iterations", max_iterations, integer=True)
         self.tol_n = check_positive("tol_n", tol_n, allow_zero=True)
+        self.step_scales = tuple(check_positive("step_scales", a) for a in step_scales)
         self.map = thrust_map(forward_model, self.map_spacing_steps)
 
     def warm_starts(self, obj: Objective) -> tuple[np.ndarray, np.ndarray]:
         """Map starts ``(s, 4)`` and their thrust ``(s,)`` (N) for one request."""
         mp = self.map
         lt = np.abs(obj.target_w - mp.thrust_n)
-        lk = np.sqrt(np.sum((mp.z - obj.z_current) ** 2, axis=1))
+        # |z - z_c|^2 = |z|^2 - 2 z . z_c + |z_c|^2 (one matrix-vector product)
+        zc = obj.z_current
+        lk = np.sqrt(np.maximum(mp.z_sq - 2.0 * (mp.z @ zc) + float(zc @ zc), 0.0))
         approx = obj.w_t * lt + obj.w_k * lk
         if obj.w_e > 0.0 and mp.power_w is not None:
             approx = approx + obj.w_e * obj.efficiency_loss(mp.thrust_n, mp.power_w)
-        min_sep = 2.0 * self.map_spacing_steps
+        min_sep2 = (2.0 * self.map_spacing_steps) ** 2
         chosen: list[int] = []
-        # the best few hundred by the map's loss, in order (argpartition, not a full sort)
-        top = min(len(approx), 256)
+        # the best few dozen by the map's loss, in order (argpartition, not a full sort)
+        top = min(len(approx), 64)
         cand = np.argpartition(approx, top - 1)[:top]
         cand = cand[np.argsort(approx[cand], kind="stable")]
-        for i in cand:
+        zs = mp.z[cand]
+        for j, i in enumerate(cand):
             if len(chosen) >= self.n_starts:
                 break
-            if all(np.linalg.norm(mp.z[i] - mp.z[c]) >= min_sep for c in chosen):
+            if all(float(np.sum((zs[j] - mp.z[c]) ** 2)) >= min_sep2 for c in chosen):
                 chosen.append(int(i))
         if self.n_nearest:
             near = np.flatnonzero(lt <= self.thrust_tol_n)
-            for i in near[np.argsort(lk[near], kind="stable")][: self.n_nearest]:
-                if int(i) not in chosen:
-                    chosen.append(int(i))
+            if len(near):
+                order = near[np.argpartition(lk[near], min(self.n_nearest, len(near)) - 1)[: self.n_nearest]]
+                for i in order[np.argsort(lk[order], kind="stable")]:
+                    if int(i) not in chosen:
+                        chosen.append(int(i))
         idx = np.asarray(chosen, dtype=int)
         return mp.z[idx], mp.thrust_n[idx]
 
     def newton_step(self, obj: Objective, z, thrust_n, grad) -> np.ndarray:
         """Point of the linearised level set nearest the current gait, projected, ``(4,)``."""
+        return self.newton_steps(obj, np.atleast_2d(z), np.atleast_1d(thrust_n), np.atleast_2d(grad))[0]
+
+    def newton_steps(self, obj: Objective, z, thrust_n, grad) -> np.ndarray:
+        """:meth:`newton_step` of ``k`` points at once: ``z``, ``grad`` ``(k, 4)``, thrust ``(k,)``."""
         zc = obj.z_current
+        z = np.asarray(z, dtype=float)
         g = np.asarray(grad, dtype=float)
-        gg = float(g @ g)
-        if gg <= 1e-18:
-            return np.asarray(z, dtype=float).copy()
-        y = zc + (obj.target_w - thrust_n - g @ (zc - z)) / gg * g
-        py = project_z(y)[0]
-        held = ~np.isclose(py, y, atol=1e-9, rtol=0)
-        if held.any() and not held.all():
-            gf = np.where(held, 0.0, g)
-            gff = float(gf @ gf)
-            if gff > 1e-18:
-                base = np.where(held, py, zc)
-                py = project_z(base + (obj.target_w - thrust_n - g @ (base - z)) / gff * gf)[0]
+        t = np.asarray(thrust_n, dtype=float)
+        gg = np.einsum("ij,ij->i", g, g)
+        flat = gg <= 1e-18
+        r = (obj.target_w - t - np.einsum("ij,ij->i", g, zc - z)) / np.where(flat, 1.0, gg)
+        y = zc + r[:, None] * g
+        py = project_z(y)
+        held = np.abs(py - y) > 1e-9
+        part = held.any(axis=1) & ~held.all(axis=1) & ~flat
+        if part.any():  # one active-set pass: hold the clipped coordinates, re-solve on the rest
+            gf = np.where(held[part], 0.0, g[part])
+            gff = np.einsum("ij,ij->i", gf, gf)
+            ok = gff > 1e-18
+            base = np.where(held[part], py[part], zc)
+            r2 = (obj.target_w - t[part] - np.einsum("ij,ij->i", g[part], base - z[part])) / np.where(ok, gff, 1.0)
+            py2 = project_z(base + r2[:, None] * gf)
+            sub = py[part]
+            sub[ok] = py2[ok]
+            py[part] = sub
+        py[flat] = z[flat]
         return py
 
     def _run(self, obj: Objective, rng: np.random.Generator):
         mp = self.map
         z_map, t_map = self.warm_starts(obj)
-        if obj.w_e > 0.0:  # power of map points is not seeded: evaluate them for real
-            starts = np.vstack([obj.z_start[None], z_map])
-            t0, _ = mp.interpolate(obj.z_start[None])
-            thrust_est = np.concatenate([t0, t_map])
-        else:
+        own = [obj.z_start]
+        flip = reversal_flip(obj)
+        if flip is not None:  # a reversal: the pitch flip is a start too, in the same call
+            own.append(flip)
+        own = np.asarray(own)
+        t_own, g_own = mp.interpolate(own)
+        if obj.w_e == 0.0:
             obj.seed(z_map, t_map)  # the model's own values: no forward call needed
-            starts = np.vstack([obj.z_start[None], z_map])
-            thrust_est = np.concatenate([mp.interpolate(obj.z_start[None])[0], t_map])
-        _, grads = mp.interpolate(starts)
-        # Call 1: the start itself and the first Newton step of every start.
-        steps = np.array([self.newton_step(obj, z, t, g) for z, t, g in zip(starts, thrust_est, grads)])
+        _, g_map = mp.interpolate(z_map) if len(z_map) else (None, np.zeros((0, 4)))
+        starts = np.vstack([own, z_map])
+        thrust_est = np.concatenate([t_own, t_map])
+        grads = np.vstack([g_own, g_map])
+        # Call 1: the start (and its flip) and the first Newton step of every start.
+        steps = self.newton_steps(obj, starts, thrust_est, grads)
         loss, thrust, _, _, _ = obj.terms(np.vstack([starts, steps]))
         n = len(starts)
-        loss_s, thrust_s = loss[:n], thrust[:n]
+        thrust_s = thrust[:n]
         loss_y, thrust_y = loss[n:], thrust[n:]
-        best_all = np.concatenate([loss_s, loss_y])
-        pts_all = np.vstack([starts, steps])
-        j = int(np.argmin(best_all))
-        best_z, best_f = pts_all[j].copy(), float(best_all[j])
+        j = int(np.argmin(loss))
+        best_z, best_f = np.vstack([starts, steps])[j].copy(), float(loss[j])
         # Continue from the keep best first steps.
         order = np.argsort(loss_y, kind="stable")[: self.keep]
         prev_z, prev_t = starts[order], thrust_s[order]
@@ -258,24 +366,24 @@ class ThrustMapSearcher(Searcher):
         n_iter = 1
         while n_iter < self.max_iterations and len(cur_z) and not obj.exhausted:
             live = np.abs(obj.target_w - cur_t) > self.tol_n
-            moved = np.any(np.abs(cur_z - prev_z) > 1e-12, axis=1)
-            live &= moved
+            live &= np.any(np.abs(cur_z - prev_z) > 1e-12, axis=1)
             if not live.any():
                 break
             prev_z, prev_t, cur_z, cur_t = prev_z[live], prev_t[live], cur_z[live], cur_t[live]
-            _, g_map = mp.interpolate(cur_z)
-            nxt = []
-            for z0, t0, z1, t1, g in zip(prev_z, prev_t, cur_z, cur_t, g_map):
-                s = z1 - z0
-                ss = float(s @ s)
-                if ss > 1e-18:  # secant correction: g . s = T(z1) - T(z0)
-                    g = g + ((t1 - t0) - g @ s) / ss * s
-                nxt.append(self.newton_step(obj, z1, t1, g))
-            nxt = np.asarray(nxt)
-            loss_n, thrust_n, _, _, _ = obj.terms(nxt)  # ONE call for every live start
+            _, g = mp.interpolate(cur_z)
+            s = cur_z - prev_z
+            ss = np.einsum("ij,ij->i", s, s)
+            sec = ss > 1e-18  # secant correction: g . s = T(z1) - T(z0)
+            corr = ((cur_t - prev_t) - np.einsum("ij,ij->i", g, s)) / np.where(sec, ss, 1.0)
+            g = g + np.where(sec, corr, 0.0)[:, None] * s
+            nxt = self.newton_steps(obj, cur_z, cur_t, g)
+            extra = [project_z(cur_z + a * (nxt - cur_z)) for a in self.step_scales]
+            loss_a, thrust_a, _, _, _ = obj.terms(np.vstack([nxt] + extra))  # ONE call for every live start
+            m = len(nxt)
+            loss_n, thrust_n = loss_a[:m], thrust_a[:m]
             n_iter += 1
-            k = int(np.argmin(loss_n))
-            if loss_n[k] < best_f:
-                best_f, best_z = float(loss_n[k]), nxt[k].copy()
+            k = int(np.argmin(loss_a))
+            if loss_a[k] < best_f:
+                best_f, best_z = float(loss_a[k]), np.vstack([nxt] + extra)[k].copy()
             prev_z, prev_t, cur_z, cur_t = cur_z, cur_t, nxt, thrust_n
         return best_z, n_iter
