@@ -129,6 +129,16 @@ def _check_earlier(folder: Path, entries: list[Path], marker: dict | None, overw
             p.unlink()
 
 
+def _writable_folder(folder: Path, label: str) -> None:
+    """Make ``folder`` (parents too) and check it is writable; ``OutputDirError`` naming ``label``."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputDirError(f"cannot create {label}: {exc.strerror or exc}") from None
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise OutputDirError(f"{label} is not writable")
+
+
 @contextlib.contextmanager
 def claim_output_dir(path: str | os.PathLike, overwrite: bool = False, resume: bool = False,
                      what: str = "results") -> Iterator[Path]:
@@ -156,13 +166,7 @@ def claim_output_dir(path: str | os.PathLike, overwrite: bool = False, resume: b
         raise OutputDirError("--overwrite and --resume exclude each other")
     if folder.exists() and not folder.is_dir():
         raise OutputDirError(f"output folder {str(folder)!r} is a file, not a folder")
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise OutputDirError(f"cannot create output folder {str(folder)!r}: "
-                             f"{exc.strerror or exc}") from None
-    if not os.access(folder, os.W_OK | os.X_OK):
-        raise OutputDirError(f"output folder {str(folder)!r} is not writable")
+    _writable_folder(folder, f"output folder {str(folder)!r}")
     with _lock(folder / LOCK_NAME, folder, what):
         entries = _entries(folder)
         marker = read_marker(folder)
@@ -195,12 +199,6 @@ def claim_output_file(path: str | os.PathLike, what: str = "output") -> Iterator
     parent = file.parent
     if parent.exists() and not parent.is_dir():
         raise OutputDirError(f"{str(parent)!r} (the folder of {str(file)!r}) is a file")
-    try:
-        parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise OutputDirError(f"cannot create folder {str(parent)!r} for {str(file)!r}: "
-                             f"{exc.strerror or exc}") from None
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise OutputDirError(f"folder {str(parent)!r} of {str(file)!r} is not writable")
+    _writable_folder(parent, f"folder {str(parent)!r} of {str(file)!r}")
     with _lock(file.with_name(f".{file.name}.lock"), file, what):
         yield file

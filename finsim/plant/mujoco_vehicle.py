@@ -121,10 +121,7 @@ from finsim.paths import MJCF_DIR
 from finsim.plant.base import (CycleObservation, PositionSensor, SurgeParameters, check_whole_steps,
                                steps_per_cycle, thrust_at_steps_n)
 
-try:  # the optional cycle kernel (finsim/plant/_cycle.c): same statements, no Python per step
-    from finsim.plant import _cycle
-except ImportError:  # not built (no C compiler at install): the Python loops run instead
-    _cycle = None
+from finsim.plant.cycle_kernel import cycle_kernel_available, kernel, mj_step_address
 
 PLANTS: Final = ("surrogate", "blade-element")
 MODELS: Final = {"surge": "scene.xml", "free": "scene_free.xml"}
@@ -269,32 +266,6 @@ class UUVPhysics(dm_mujoco.Physics):
 
     def _surge_dof(self) -> int:
         return int(self.model.ptr.joint(SURGE_JOINT).dofadr[0])
-
-
-_MJ_STEP_ADDRESS: int | None = None
-
-
-def cycle_kernel_available() -> bool:
-    """True when the compiled cycle kernel and ``mj_step``'s address in libmujoco are there.
-
-    The kernel (``finsim/plant/_cycle.c``) runs a cycle's physics steps in C with the
-    statements of the Python loop in :meth:`UUVEnv._run`, in the same order and float64
-    arithmetic, so both give bit-identical trajectories (``tests/test_plant_cycle_kernel.py``).
-    """
-    global _MJ_STEP_ADDRESS
-    if _cycle is None:
-        return False
-    if _MJ_STEP_ADDRESS is None:
-        import ctypes
-
-        libs = sorted(Path(mujoco.__file__).parent.glob("libmujoco*"))
-        if not libs:
-            return False
-        try:  # the library the bindings already loaded: dlopen returns the same handle
-            _MJ_STEP_ADDRESS = int(ctypes.cast(ctypes.CDLL(str(libs[0])).mj_step, ctypes.c_void_p).value)
-        except (OSError, AttributeError):
-            return False
-    return True
 
 
 def _one_gait(gait) -> np.ndarray:
@@ -501,7 +472,7 @@ class UUVEnv:
             tab = np.ascontiguousarray(table, dtype=float)
             wr = None if wrench is None else np.ascontiguousarray(wrench, dtype=float)
             fin_buf = fin_hist if record else np.empty(0)
-            _cycle.run_cycle(_MJ_STEP_ADDRESS, m._address, d._address, ctrl.ctypes.data,
+            kernel().run_cycle(mj_step_address(), m._address, d._address, ctrl.ctypes.data,
                              qpos.ctypes.data, qvel.ctypes.data, qfrc.ctypes.data, xfrc.ctypes.data,
                              tab, tab if wr is None else wr, pos, fin_buf, n, m.nu, iv, self._iq,
                              hull, float(c2), fq.start, wr is not None, bool(record))
@@ -546,7 +517,7 @@ class UUVEnv:
         qdd = np.empty((n, 4))
         qd_end = np.empty(4)
         if self.cycle_kernel:
-            _cycle.run_record(_MJ_STEP_ADDRESS, m._address, d._address, ctrl.ctypes.data,
+            kernel().run_record(mj_step_address(), m._address, d._address, ctrl.ctypes.data,
                               qpos.ctypes.data, qvel.ctypes.data, np.ascontiguousarray(table, dtype=float),
                               q, qd, n, m.nu, fq.start, fv.start)
         else:
