@@ -145,13 +145,9 @@ def choose_start(obj: Objective) -> None:
     of ``L_t``); the flip starts the search on the far side. With the request's sign
     equal to the command's, or a zero request, nothing happens.
     """
-    if obj.target_n == 0.0:
+    flip = reversal_flip(obj)
+    if flip is None:
         return
-    z = obj.z_start
-    if np.sign(obj.target_n) == gait_mod.motor_sign(z[None])[0] or z[1] == 0.0:
-        return
-    flip = z.copy()
-    flip[1] = -z[1]
-    losses = obj.evaluate(np.vstack([z, flip]))
+    losses = obj.evaluate(np.vstack([obj.z_start, flip]))
     if losses[1] < losses[0]:
         obj.z_start = flip
