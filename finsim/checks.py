@@ -73,6 +73,22 @@ def check_seed(seed: int, name: str = "--seed") -> int:
 
 
 # -------------------------------------------------------------------------- config
+def input_file(path, what: str, expected: str) -> Path:
+    """``path`` as a ``Path`` to an existing regular file that a loader will read.
+
+    Raises:
+      IsADirectoryError: a folder (``"<what> '<path>' is a folder, not <expected>"``).
+      FileNotFoundError: nothing there, or something that is not a regular file.
+    """
+    path = Path(path)
+    if path.is_dir():
+        raise IsADirectoryError(f"{what} {str(path)!r} is a folder, not {expected}")
+    if not path.is_file():
+        raise FileNotFoundError(f"{what} {str(path)!r} does not exist"
+                                + (" as a regular file" if path.exists() else ""))
+    return path
+
+
 def load_toml(path: str | os.PathLike) -> dict[str, Any]:
     """Read a TOML file into a dict.
 
@@ -81,11 +97,7 @@ def load_toml(path: str | os.PathLike) -> dict[str, Any]:
       ValueError: the file is not valid TOML (message names the file and the
         parser's line and column) or not UTF-8.
     """
-    path = Path(path)
-    if path.is_dir():
-        raise IsADirectoryError(f"config file {str(path)!r} is a folder, not a TOML file")
-    if not path.is_file():
-        raise FileNotFoundError(f"config file {str(path)!r} does not exist")
+    path = input_file(path, "config file", "a TOML file")
     try:
         with path.open("rb") as fh:
             return tomllib.load(fh)

@@ -55,6 +55,7 @@ from typing import Final
 import numpy as np
 
 from finsim import gait as gait_mod
+from finsim.checks import input_file
 
 SCHEMA_VERSION: Final = 1
 SAMPLES_PER_CYCLE: Final = 50  # recorded samples per cycle (the paper's LSTM resolution)
@@ -175,11 +176,7 @@ def load(path) -> TankData:
       FileNotFoundError: no such file.
       TankDataError: malformed or inconsistent contents (names file and field).
     """
-    path = Path(path)
-    if path.is_dir():
-        raise IsADirectoryError(f"tank data file {path} is a folder, not a .npz or .csv file")
-    if not path.is_file():
-        raise FileNotFoundError(f"tank data file {path} does not exist")
+    path = input_file(path, "tank data file", "a .npz or .csv file")
     suffix = path.suffix.lower()
     if suffix == ".npz":
         return _load_npz(path)

@@ -33,6 +33,7 @@ from typing import Final
 
 import torch
 
+from finsim.checks import input_file
 from finsim.surrogate import models
 
 FORMAT: Final = "finsim.surrogate"
@@ -84,11 +85,7 @@ def read(path, kind: str | None = None) -> dict:
       CheckpointError: unreadable bytes, a missing key, another architecture or
         weights that do not fit the stated architecture.
     """
-    path = Path(path)
-    if path.is_dir():
-        raise IsADirectoryError(f"checkpoint {path}: is a folder, not a checkpoint file")
-    if not path.is_file():
-        raise FileNotFoundError(f"checkpoint {path}: no such file")
+    path = input_file(path, "checkpoint", "a checkpoint file")
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # noqa: BLE001 - corrupt bytes fail in many ways (zip, unpickler, storage)
