@@ -68,8 +68,8 @@ UPPER: Final = np.array([55.0, 55.0, 2.0, 0.125])
 
 # Bounds of motor space (both halves in one box; see module docstring): stroke >= 0,
 # pitch signed, frequency and offset as in the positive half.
-MOTOR_LOWER: Final = np.array([0.0, -55.0, 0.75, -0.0625])
-MOTOR_UPPER: Final = np.array([55.0, 55.0, 2.0, 0.125])
+MOTOR_LOWER: Final = np.array([LOWER[0], -UPPER[1], LOWER[2], LOWER[3]])
+MOTOR_UPPER: Final = UPPER.copy()
 
 # Equivalent step sizes s_i (see module docstring for the choice).
 STEP_SIZES: Final = np.array([5.0, 5.0, 0.125, 0.025])
@@ -242,10 +242,17 @@ def project_to_domain(gaits) -> np.ndarray:
     at the (clipped) frequency. This is the projection the searchers use: it keeps
     the frequency and offset and shortens only what the motors cannot reach.
     """
-    g = np.clip(as_gaits(gaits), LOWER, UPPER)
+    return _project(as_gaits(gaits), LOWER, UPPER)
+
+
+def _project(g: np.ndarray, lower, upper) -> np.ndarray:
+    """Clip ``g`` ``(n, 4)`` to ``lower..upper``, then each amplitude (its sign kept) to its
+    attainability line at the clipped frequency; a new array."""
+    g = np.clip(g, lower, upper)
     ff = g[:, 2]
     g[:, 0] = np.minimum(g[:, 0], STROKE_LINE_DEG[0] - STROKE_LINE_DEG[1] * ff)
-    g[:, 1] = np.minimum(g[:, 1], PITCH_LINE_DEG[0] - PITCH_LINE_DEG[1] * ff)
+    p_max = PITCH_LINE_DEG[0] - PITCH_LINE_DEG[1] * ff
+    g[:, 1] = np.clip(g[:, 1], -p_max, p_max)  # = minimum(p, p_max) where p >= 0
     return g
 
 
@@ -303,12 +310,7 @@ def project_motor(motor) -> np.ndarray:
     ``MOTOR_LOWER..MOTOR_UPPER``, then shorten each amplitude (keeping the pitch sign)
     to its attainability line at the clipped frequency.
     """
-    m = np.clip(np.atleast_2d(np.asarray(motor, dtype=float)), MOTOR_LOWER, MOTOR_UPPER)
-    ff = m[:, 2]
-    m[:, 0] = np.minimum(m[:, 0], STROKE_LINE_DEG[0] - STROKE_LINE_DEG[1] * ff)
-    p_max = PITCH_LINE_DEG[0] - PITCH_LINE_DEG[1] * ff
-    m[:, 1] = np.clip(m[:, 1], -p_max, p_max)
-    return m
+    return _project(np.atleast_2d(np.asarray(motor, dtype=float)), MOTOR_LOWER, MOTOR_UPPER)
 
 
 def to_normalised(gaits, step_sizes=STEP_SIZES) -> np.ndarray:

@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 
-from finsim.controllers.inverse.loss import REVERSAL_PRICINGS, Objective, SearchResult
+from finsim.controllers.inverse.loss import Objective, SearchResult, check_reversal
 from finsim import gait as gait_mod
 
 
@@ -70,9 +70,7 @@ class Searcher:
         self.flow_speed_m_s = check_positive("flow_speed_m_s", flow_speed_m_s, allow_zero=True)
         self.power_scale_w = check_positive("power_scale_w", power_scale_w)
         self.seed = check_positive("seed", seed, integer=True, allow_zero=True)
-        if reversal not in REVERSAL_PRICINGS:
-            raise ValueError(f"reversal = {reversal!r}: unknown; choose from {list(REVERSAL_PRICINGS)}")
-        self.reversal = reversal
+        self.reversal = check_reversal(reversal)
 
     def objective(self, target_thrust_n, current_gait, w_t, w_k, w_e=0.0) -> Objective:
         """The validated :class:`Objective` of one request (raises ``ValueError``)."""

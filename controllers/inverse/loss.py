@@ -109,6 +109,17 @@ def check_target(target_thrust_n) -> float:
     return t
 
 
+def check_reversal(reversal, name: str = "reversal") -> str:
+    """Validate a reversal pricing (``REVERSAL_PRICINGS``); returns it.
+
+    Raises:
+      ValueError: naming ``name``, the value and the choices.
+    """
+    if reversal not in REVERSAL_PRICINGS:
+        raise ValueError(f"{name} = {reversal!r}: unknown; choose from {list(REVERSAL_PRICINGS)}")
+    return reversal
+
+
 def check_weights(w_t, w_k, w_e) -> tuple[float, float, float]:
     """Validate the loss weights (finite, >= 0, not all zero).
 
@@ -195,17 +206,15 @@ class Objective:
     positive-half gaits (plus one ``mean_power_w`` call when ``w_e > 0``) and returns
     their losses ``(k,)``.
 
-    Attributes used by the searchers: ``target_w`` (the target, N; the name is kept
-    from the working frame, which is now the whole motor box, so it equals
-    ``target_n``), ``z_current`` (the actual current command, normalised, may be
+    Attributes used by the searchers: ``target_n`` (the target, N, signed: the motor box
+    holds both signs), ``z_current`` (the actual current command, normalised, may be
     outside the domain) and ``z_start`` (its projection).
     """
 
     def __init__(self, forward_model, target_thrust_n, current_gait, w_t, w_k, w_e=0.0,
                  flow_speed_m_s: float = 0.0, power_scale_w: float = 1.0,
                  max_evals: int = 10_000, reversal: str = "motor"):
-        if reversal not in REVERSAL_PRICINGS:
-            raise ValueError(f"reversal = {reversal!r}: unknown; choose from {list(REVERSAL_PRICINGS)}")
+        check_reversal(reversal)
         if not callable(getattr(forward_model, "mean_thrust_n", None)):
             raise ValueError(
                 f"forward_model: {type(forward_model).__name__} has no mean_thrust_n(gaits)"
@@ -222,7 +231,6 @@ class Objective:
         self.flow_speed_m_s = float(flow_speed_m_s)
         self.power_scale_w = float(power_scale_w)
         self.max_evals = int(max_evals)
-        self.target_w = self.target_n  # the motor box holds both signs: no frame change
         self.z_current = gait_mod.to_normalised(gait_mod.to_motor(self.current[None]))[0]
         self.reversal = reversal
         if (reversal == "free-turn" and self.target_n != 0.0
@@ -335,7 +343,7 @@ class Objective:
         cache = self._cache
         vals = np.array([cache[k] for k in keys]).reshape(-1, 2)
         thrust, power = vals[:, 0], vals[:, 1]
-        lt = np.abs(self.target_w - thrust)
+        lt = np.abs(self.target_n - thrust)
         lk = self._kinematic_loss(z)
         le = (self.efficiency_loss(gait_mod.motor_sign(z) * thrust, power) if self.w_e > 0
               else np.zeros(len(z)))  # efficiency of the fin in its own direction

@@ -61,7 +61,7 @@ class MonteCarloSearcher(Searcher):
 
     def _run(self, obj: Objective, rng: np.random.Generator):
         _, thrust, _, _, _ = obj.terms(obj.z_start[None])
-        a = self.radius_steps(obj.target_w - thrust[0])
+        a = self.radius_steps(obj.target_n - thrust[0])
         z = project_z(obj.z_start + uniform_ball(rng, self.n_samples, 4, a))
         cand = np.vstack([obj.z_start[None], z])  # (n + 1, 4)
         loss = obj.evaluate(cand)

@@ -3,7 +3,7 @@
 Step of the data flow: thrust request -> **inverse model** -> next gait.
 
 They minimise the same :class:`~finsim.controllers.inverse.loss.Objective` in normalised
-motor space, from the projected current gait, under the same evaluation budget
+motor space, from the projected current motor command, under the same evaluation budget
 ``max_evals`` (default 200 distinct gaits, above GPS's worst case on the synthetic
 benchmark). They are generic optimisers without a domain of this shape, so finsim
 evaluates the loss at the projection ``P(z)`` of their point and adds the penalty

@@ -277,7 +277,7 @@ class ThrustMapSearcher(Searcher):
     def warm_starts(self, obj: Objective) -> tuple[np.ndarray, np.ndarray]:
         """Map starts ``(s, 4)`` and their thrust ``(s,)`` (N) for one request."""
         mp = self.map
-        lt = np.abs(obj.target_w - mp.thrust_n)
+        lt = np.abs(obj.target_n - mp.thrust_n)
         # |z - z_c|^2 = |z|^2 - 2 z . z_c + |z_c|^2 (one matrix-vector product)
         zc = obj.z_current
         lk = np.sqrt(np.maximum(mp.z_sq - 2.0 * (mp.z @ zc) + float(zc @ zc), 0.0))
@@ -306,19 +306,18 @@ class ThrustMapSearcher(Searcher):
         idx = np.asarray(chosen, dtype=int)
         return mp.z[idx], mp.thrust_n[idx]
 
-    def newton_step(self, obj: Objective, z, thrust_n, grad) -> np.ndarray:
-        """Point of the linearised level set nearest the current gait, projected, ``(4,)``."""
-        return self.newton_steps(obj, np.atleast_2d(z), np.atleast_1d(thrust_n), np.atleast_2d(grad))[0]
-
     def newton_steps(self, obj: Objective, z, thrust_n, grad) -> np.ndarray:
-        """:meth:`newton_step` of ``k`` points at once: ``z``, ``grad`` ``(k, 4)``, thrust ``(k,)``."""
+        """Points of the linearised level sets nearest the current gait, projected, ``(k, 4)``.
+
+        One per start: ``z``, ``grad`` ``(k, 4)``, thrust ``(k,)`` N.
+        """
         zc = obj.z_current
         z = np.asarray(z, dtype=float)
         g = np.asarray(grad, dtype=float)
         t = np.asarray(thrust_n, dtype=float)
         gg = np.einsum("ij,ij->i", g, g)
         flat = gg <= 1e-18
-        r = (obj.target_w - t - np.einsum("ij,ij->i", g, zc - z)) / np.where(flat, 1.0, gg)
+        r = (obj.target_n - t - np.einsum("ij,ij->i", g, zc - z)) / np.where(flat, 1.0, gg)
         y = zc + r[:, None] * g
         py = project_z(y)
         held = np.abs(py - y) > 1e-9
@@ -328,7 +327,7 @@ class ThrustMapSearcher(Searcher):
             gff = np.einsum("ij,ij->i", gf, gf)
             ok = gff > 1e-18
             base = np.where(held[part], py[part], zc)
-            r2 = (obj.target_w - t[part] - np.einsum("ij,ij->i", g[part], base - z[part])) / np.where(ok, gff, 1.0)
+            r2 = (obj.target_n - t[part] - np.einsum("ij,ij->i", g[part], base - z[part])) / np.where(ok, gff, 1.0)
             py2 = project_z(base + r2[:, None] * gf)
             sub = py[part]
             sub[ok] = py2[ok]
@@ -353,19 +352,20 @@ class ThrustMapSearcher(Searcher):
         grads = np.vstack([g_own, g_map])
         # Call 1: the start (and its flip) and the first Newton step of every start.
         steps = self.newton_steps(obj, starts, thrust_est, grads)
-        loss, thrust, _, _, _ = obj.terms(np.vstack([starts, steps]))
+        pts = np.vstack([starts, steps])
+        loss, thrust, _, _, _ = obj.terms(pts)
         n = len(starts)
         thrust_s = thrust[:n]
         loss_y, thrust_y = loss[n:], thrust[n:]
         j = int(np.argmin(loss))
-        best_z, best_f = np.vstack([starts, steps])[j].copy(), float(loss[j])
+        best_z, best_f = pts[j].copy(), float(loss[j])
         # Continue from the keep best first steps.
         order = np.argsort(loss_y, kind="stable")[: self.keep]
         prev_z, prev_t = starts[order], thrust_s[order]
         cur_z, cur_t = steps[order], thrust_y[order]
         n_iter = 1
         while n_iter < self.max_iterations and len(cur_z) and not obj.exhausted:
-            live = np.abs(obj.target_w - cur_t) > self.tol_n
+            live = np.abs(obj.target_n - cur_t) > self.tol_n
             live &= np.any(np.abs(cur_z - prev_z) > 1e-12, axis=1)
             if not live.any():
                 break
@@ -377,13 +377,12 @@ class ThrustMapSearcher(Searcher):
             corr = ((cur_t - prev_t) - np.einsum("ij,ij->i", g, s)) / np.where(sec, ss, 1.0)
             g = g + np.where(sec, corr, 0.0)[:, None] * s
             nxt = self.newton_steps(obj, cur_z, cur_t, g)
-            extra = [project_z(cur_z + a * (nxt - cur_z)) for a in self.step_scales]
-            loss_a, thrust_a, _, _, _ = obj.terms(np.vstack([nxt] + extra))  # ONE call for every live start
-            m = len(nxt)
-            loss_n, thrust_n = loss_a[:m], thrust_a[:m]
+            scaled = [cur_z + a * (nxt - cur_z) for a in self.step_scales]
+            cand = np.vstack([nxt, project_z(np.vstack(scaled))]) if scaled else nxt
+            loss_a, thrust_a, _, _, _ = obj.terms(cand)  # ONE call for every live start
             n_iter += 1
             k = int(np.argmin(loss_a))
             if loss_a[k] < best_f:
-                best_f, best_z = float(loss_a[k]), np.vstack([nxt] + extra)[k].copy()
-            prev_z, prev_t, cur_z, cur_t = cur_z, cur_t, nxt, thrust_n
+                best_f, best_z = float(loss_a[k]), cand[k].copy()
+            prev_z, prev_t, cur_z, cur_t = cur_z, cur_t, nxt, thrust_a[:len(nxt)]
         return best_z, n_iter

@@ -16,7 +16,7 @@ import numpy as np
 
 from finsim.controllers.estimation import KalmanConfig
 from finsim.controllers.inverse import MAX_TARGET_N, SEARCHERS, option_names
-from finsim.controllers.inverse.loss import REVERSAL_PRICINGS
+from finsim.controllers.inverse.loss import check_reversal
 from finsim.controllers.pid import PIDConfig
 from finsim import gait as gait_mod
 from finsim.checks import check_int, check_seed, is_number, load_toml
@@ -172,9 +172,7 @@ class ClosedLoopConfig:
                 f"{gait_mod.UPPER[2]:g} Hz); the filter needs a sample every cycle"
             )
         object.__setattr__(self, "initial_gait", tuple(float(v) for v in g[0]))
-        if self.reversal_pricing not in REVERSAL_PRICINGS:
-            raise ValueError(f"ClosedLoopConfig.reversal_pricing = {self.reversal_pricing!r}: unknown; "
-                             f"choose from {list(REVERSAL_PRICINGS)}")
+        check_reversal(self.reversal_pricing, "ClosedLoopConfig.reversal_pricing")
         opts = []
         for item in self.searchers_options_items():
             if not (isinstance(item, (tuple, list)) and len(item) == 3):

@@ -176,7 +176,6 @@ def iter_closed_loop(config: ClosedLoopConfig, searcher: str, w_t: float, forwar
     vehicle = plant.surge_parameters()  # effective mass and drag, for the estimator's input
     gait = np.asarray(config.initial_gait, dtype=float)
     dt_prev = 1.0 / gait[2]
-    thrust_applied = 0.0
     stats = {} if stats is None else stats
     stats.update(physics_steps=0, sim_time_s=0.0)
     n_cycles = config.n_targets * config.cycles_per_target
