@@ -157,3 +157,36 @@ def test_render_recording_progress_ends_at_its_total(seconds, monkeypatch):
     render.record_run(config, "gps", 0.95, seconds, forward_model=resolve_forward_model("analytic"))
     (bar,) = bars
     assert bar.closed and bar.n == pytest.approx(bar.total) and bar.n > 0
+
+
+def test_a_seed_in_the_closed_loop_config_is_kept_unless_the_flag_is_given(tmp_path):
+    import argparse
+
+    from finsim.cli import closed_loop as cli_cl
+
+    cfg_file = tmp_path / "cl.toml"
+    cfg_file.write_text("seed = 7\n")
+    parser = argparse.ArgumentParser()
+    cli_cl.add_arguments(parser)
+    assert cli_cl.config_from_args(parser.parse_args(["--config", str(cfg_file)])).seed == 7
+    assert cli_cl.config_from_args(parser.parse_args(["--config", str(cfg_file), "--seed", "3"])).seed == 3
+    assert cli_cl.config_from_args(parser.parse_args([])).seed == 0
+
+
+def test_render_still_needs_a_png_name_before_anything_runs(tmp_path, capsys):
+    from finsim.cli import main
+
+    assert main(["render", "--out", str(tmp_path / "v.mp4"), "--still", str(tmp_path / "s.txt")]) == 2
+    assert "--still" in capsys.readouterr().err and not (tmp_path / "v.mp4").exists()
+
+
+def test_sweep_bad_workers_is_refused_before_the_folder_is_claimed(tmp_path, capsys):
+    from pathlib import Path
+
+    from finsim.cli import main
+
+    config = Path(__file__).resolve().parents[1] / "configs" / "sweep_example.toml"
+    out = tmp_path / "sw"
+    assert main(["sweep", str(config), "--workers", "0", "--overwrite", "--out", str(out)]) == 2
+    assert "--workers = 0" in capsys.readouterr().err
+    assert not out.exists()  # nothing claimed, nothing emptied

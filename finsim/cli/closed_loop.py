@@ -16,7 +16,8 @@ from finsim.threads import one_torch_thread
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    args_mod.add_seed_argument(parser, what="the targets, the sensor noise and the searchers")
+    # default None: a seed in --config is kept unless the flag is given (ClosedLoopConfig: 0)
+    args_mod.add_seed_argument(parser, default=None, what="the targets, the sensor noise and the searchers")
     args_mod.add_out_argument(parser, "results/closed_loop", what="output folder for CSVs, table, PNGs")
     args_mod.add_config_argument(parser, what="closed-loop settings ([pid], [kalman], [vehicle] tables)")
     args_mod.add_searchers_argument(parser, f"comma-separated searcher names (default: {','.join(DEFAULT_SEARCHERS)})")

@@ -23,7 +23,8 @@ from finsim.render import (CAMERAS, SceneRenderer, check_frames, check_size, dra
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     args_mod.add_out_argument(parser, default="results/run.mp4", what="MP4 file to write")
-    args_mod.add_seed_argument(parser, what="the targets, the sensor noise and the searcher")
+    args_mod.add_seed_argument(parser, default=None,
+                               what="the targets, the sensor noise and the searcher (default 0)")
     args_mod.add_config_argument(parser, what="closed-loop settings (as for finsim closed-loop)")
     parser.add_argument("--seconds", type=float, default=8.0,
                         help="simulated time the clip covers, s")
@@ -48,9 +49,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--w-t", type=float, default=0.95,
                         help="thrust weight w_t of the inverse model's loss, in [0, 1], "
                              "dimensionless (w_k = 1 - w_t)")
-    parser.add_argument("--targets", type=int, default=3, help="number of random targets")
-    parser.add_argument("--cycles-per-target", type=int, default=6,
-                        help="flapping cycles spent on each target")
+    parser.add_argument("--targets", type=int, default=None, help="number of random targets (default 3)")
+    parser.add_argument("--cycles-per-target", type=int, default=None,
+                        help="flapping cycles spent on each target (default 6)")
     parser.add_argument("--no-overlay", action="store_true",
                         help="leave out the text overlay and track bar")
     parser.add_argument("--still", type=Path, default=None,
@@ -61,10 +62,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _closed_loop_config(args):
     base = ClosedLoopConfig() if args.config is None else load_config(args.config)
-    changes: dict[str, Any] = {"seed": check_seed(args.seed),
-                               "n_targets": args.targets,
-                               "cycles_per_target": args.cycles_per_target,
-                               "searchers": (args.searcher,), "weights": (args.w_t,)}
+    # Flags given on the command line win over --config; without either, a short clip:
+    # seed 0, 3 targets x 6 cycles.
+    changes: dict[str, Any] = {"searchers": (args.searcher,), "weights": (args.w_t,)}
+    for key, value, short in (("seed", args.seed, 0), ("n_targets", args.targets, 3),
+                              ("cycles_per_target", args.cycles_per_target, 6)):
+        if value is not None:
+            changes[key] = check_seed(value) if key == "seed" else value
+        elif args.config is None:
+            changes[key] = short
     if args.plant is not None:
         changes["plant"] = args.plant
     return dataclasses.replace(base, **changes)
@@ -74,6 +80,8 @@ def run(args: argparse.Namespace) -> int:
     # Validate everything cheap before the GL backend is chosen and anything runs.
     check_size(args.width, args.height)
     check_frames(args.seconds, args.fps)  # a bound on the work: at most MAX_FRAMES
+    if args.still is not None and Path(args.still).suffix.lower() != ".png":
+        raise ValueError(f"--still = {str(args.still)!r}: give a .png file name")
     with claim_output_file(args.out, what="finsim render"):
         return _render(args)
 

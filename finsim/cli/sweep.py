@@ -43,6 +43,7 @@ def run(args: argparse.Namespace) -> int:
         for p in config.points[:5]:
             print(f"  {point_id(p)}  {json.dumps(p, sort_keys=True)}")
         return 0
+    args_mod.check_workers(args.workers)  # before the claim: --overwrite empties the folder
     with claim_output_dir(args.out, overwrite=args.overwrite, resume=args.resume,
                           what="finsim sweep") as out:
         return _run_claimed(args, config, out)

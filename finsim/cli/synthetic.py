@@ -92,8 +92,8 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--threads = {args.threads}; expected >= 1")
     if args.model != "analytic":
         set_torch_threads(args.threads)
+    model = resolve_forward_model(args.model, "--model")  # before the claim: --overwrite empties --out
     with claim_output_dir(args.out, overwrite=args.overwrite, what="finsim synthetic") as out:
-        model = resolve_forward_model(args.model, "--model")
         rows, summary = run_synthetic(model, names, weights, seed, args.n_requests, out)
     print(f"model: {args.model}; {len(rows)} requests; CSV {out / 'synthetic.csv'}; figure {out / 'fig5_synthetic.png'}")
     print(format_summary(summary))
