@@ -154,6 +154,25 @@ class PositionKalman:
         kf.P = np.dot(np.dot(I_KH, kf.P), I_KH.T) + np.dot(np.dot(K, R), K.T)
         kf.K, kf.y, kf.S = K, y, S
 
+    def update_sample(self, time_s: float, position_m: float, accel_m_s2: float = 0.0) -> None:
+        """Predict to one sample time (s) and update with its reading (m); the closed loop's call.
+
+        The same checks and arithmetic as :meth:`update_samples` with one sample, without
+        building arrays (it runs for every sensor sample).
+
+        Raises:
+          ValueError: a non-finite time, reading or acceleration, or a time before the filter's.
+        """
+        tk, zk, ak = float(time_s), float(position_m), float(accel_m_s2)
+        if not (math.isfinite(tk) and math.isfinite(zk) and math.isfinite(ak)):
+            raise ValueError("PositionKalman.update_sample: time, reading and acceleration must be finite")
+        if tk < self.time_s - 1e-12:
+            raise ValueError(f"PositionKalman.update_sample: sample times must increase from the filter "
+                             f"time {self.time_s:g} s; got {tk}")
+        self._predict(tk - self.time_s, ak)
+        self._update(zk)
+        self.time_s = tk
+
     def update_samples(self, times_s, positions_m, accel_m_s2=0.0) -> None:
         """Predict to each sample time and update with its reading.
 
@@ -166,22 +185,6 @@ class PositionKalman:
         Raises:
           ValueError: mismatched shapes, non-finite readings or times going backwards.
         """
-        if (isinstance(times_s, (list, tuple)) and isinstance(positions_m, (list, tuple))
-                and len(times_s) == 1 == len(positions_m) and isinstance(accel_m_s2, (int, float))
-                and isinstance(times_s[0], (int, float)) and isinstance(positions_m[0], (int, float))):
-            # One sample as the closed loop gives it: the same checks and arithmetic, no arrays.
-            tk, zk, ak = float(times_s[0]), float(positions_m[0]), float(accel_m_s2)
-            if not (math.isfinite(tk) and math.isfinite(zk) and math.isfinite(ak)):
-                raise ValueError("PositionKalman.update_samples: times, readings and accelerations must be finite")
-            if tk < self.time_s - 1e-12:
-                raise ValueError(
-                    f"PositionKalman.update_samples: sample times must increase from the filter time "
-                    f"{self.time_s:g} s; got [{tk}]..."
-                )
-            self._predict(tk - self.time_s, ak)
-            self._update(zk)
-            self.time_s = tk
-            return
         t = np.atleast_1d(np.asarray(times_s, dtype=float))
         z = np.atleast_1d(np.asarray(positions_m, dtype=float))
         a = np.broadcast_to(np.asarray(accel_m_s2, dtype=float), t.shape)

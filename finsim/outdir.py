@@ -4,7 +4,7 @@ Not a step of the data flow: the place where a command's outputs land. Every ``f
 subcommand that writes results claims its output before any long work starts:
 
 * :func:`claim_output_dir` for a folder of results (``closed-loop``, ``synthetic``,
-  ``sweep``, ``render``'s frames folder is not one; ``reproduce``): the folder must be
+  ``sweep``, ``reproduce``): the folder must be
   new, empty, or hold results of an earlier finsim run of the same kind that the
   caller agrees to replace (``overwrite``) or continue (``resume``). A folder with
   files finsim did not write is refused even with ``overwrite``, so ``--out .`` never

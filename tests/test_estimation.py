@@ -109,6 +109,10 @@ def test_samples_going_backwards_raise():
     kf.reset(0.0, 1.0)
     with pytest.raises(ValueError, match="increase"):
         kf.update_samples([0.5], [0.0])
+    with pytest.raises(ValueError, match="finite"):
+        kf.update_sample(1.1, float("nan"))
+    with pytest.raises(ValueError, match="increase"):
+        kf.update_sample(0.5, 0.0)
 
 
 def test_update_samples_is_bit_identical_to_filterpy():
@@ -130,8 +134,8 @@ def test_update_samples_is_bit_identical_to_filterpy():
     times = np.cumsum(rng.choice([0.024, 0.024, 0.036], size=200))
     for i, tk in enumerate(times):
         zk, ak = float(rng.normal(0.3, 0.05)), float(rng.normal(0.0, 0.2))
-        if i % 2:  # the one-sample fast path (lists of floats) and the array path alike
-            kf.update_samples([tk], [zk], accel_m_s2=ak)
+        if i % 2:  # the one-sample call (floats) and the array path alike
+            kf.update_sample(tk, zk, accel_m_s2=ak)
         else:
             kf.update_samples(np.array([tk]), np.array([zk]), accel_m_s2=np.array(ak))
         F, B = transition(tk - t_prev)

@@ -204,7 +204,7 @@ def iter_closed_loop(config: ClosedLoopConfig, searcher: str, w_t: float, forwar
         # Estimator: the cycle's samples, with the known thrust minus modelled drag as input.
         for ts, zs in zip(out.sample_times_s, out.sample_positions_m):
             acc = vehicle.acceleration_m_s2(thrust_applied, kf.velocity_m_s) if config.kalman_uses_thrust else 0.0
-            kf.update_samples([ts], [zs], accel_m_s2=acc)
+            kf.update_sample(ts, zs, accel_m_s2=acc)
         dt_prev = out.time_s - t_now
         gait = new_gait
         stats["physics_steps"] += out.n_physics_steps

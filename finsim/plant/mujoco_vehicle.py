@@ -34,7 +34,7 @@ Fin servos: MuJoCo position actuators (``kp``, ``kv`` in the MJCF) lag a moving
 reference by ``tau = kv / kp`` to first order; the environment feeds each actuator the
 history read ``tau`` ahead (``ctrl(t) = q_ref(t + tau)``, within the same gait's
 periodic history), which cancels that lag and leaves the inertial error ``q_ddot / w^2``
-(``tests/test_env.py`` bounds it).
+(``tests/test_mujoco_vehicle.py`` bounds it).
 
 Blade-element kinematics (a finsim choice, exact for the surge-only model): the fin
 joints are dynamically decoupled from the hull's surge (zero cross terms in the mass
@@ -406,8 +406,8 @@ class UUVEnv:
         pos, sign = gait_mod.fold(g)
         n = self.config.steps_per_cycle(g[0, 2])
         period_s = n * self.config.physics_dt_s
-        # One read-ahead for all four servos: their kv / kp agree within 0.5 %
-        # (equal critical damping and bandwidth, models/mjcf/README.md).
+        # One read-ahead for all four servos: their kv / kp agree within 5 % (checked in
+        # __init__; equal by design: equal critical damping and bandwidth, models/mjcf/README.md).
         tau = float(np.mean(self.servo_lead_s))
         stroke_deg, pitch_deg = self.motor.angles_deg(pos, samples_per_cycle=n, start_cycle=tau / period_s)
         stroke = np.radians(stroke_deg[0])
@@ -449,7 +449,7 @@ class UUVEnv:
         self._check()
         return self._observe(n, thrust, fin_hist)
 
-    def _run(self, table: np.ndarray, wrench: np.ndarray | None, record: bool | None = None):
+    def _run(self, table: np.ndarray, wrench: np.ndarray | None):
         """Step the physics over ``table`` (``(n, 6)`` ctrl); returns the fin history or None.
 
         ``wrench`` ``(n, 6)``: hull-frame force and moment applied to the hull per step.
@@ -463,7 +463,7 @@ class UUVEnv:
         qfrc, xfrc = d.qfrc_applied, d.xfrc_applied
         iv, c2, hull = self._iv, self._c2, self._hull
         n = table.shape[0]
-        record = self.config.record_fin_history if record is None else record
+        record = self.config.record_fin_history
         fin_hist = np.empty((n, 4)) if record else None
         self._pos_hist = pos = np.empty(n)
         fq = self._fq

@@ -201,7 +201,7 @@ class _UUVTask(base.Task):
         vehicle = physics.plant.surge_parameters()
         for ts, zs in zip(out.sample_times_s, out.sample_positions_m):
             acc = vehicle.acceleration_m_s2(out.thrust_applied_n, self._kf.velocity_m_s)
-            self._kf.update_samples([ts], [zs], accel_m_s2=acc)
+            self._kf.update_sample(ts, zs, accel_m_s2=acc)
         self._cycles += 1
 
     def get_observation(self, physics: CyclePhysics):

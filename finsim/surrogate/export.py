@@ -51,7 +51,7 @@ def export_onnx(checkpoint, out, opset: int = 17) -> Path:
       ValueError: an opset this torch cannot export (checked before anything is loaded).
     """
     check_opset(opset)
-    model = load(checkpoint, kind="lstm", backend="torch")
+    model = load(checkpoint, kind="lstm", backend="torch", warm_up=False)  # export runs no search
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_bytes(onnx_bytes(model.raw, opset=opset))
