@@ -34,3 +34,15 @@ def test_user_choice_and_display_are_left_alone(monkeypatch):
     _clean(monkeypatch)
     monkeypatch.setenv("DISPLAY", ":0")
     assert glbackend.set_default_backend() is None
+
+
+def test_importing_the_suite_without_a_display_prints_no_glfw_error():
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "DISPLAY", "PYOPENGL_PLATFORM")}
+    r = subprocess.run([sys.executable, "-c", "import finsim.suite, finsim.gym"], env=env,
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert "GLFW" not in r.stderr

@@ -71,11 +71,15 @@ import collections
 import dataclasses
 import math
 
-import numpy as np
-from dm_control.rl import control
-from dm_control.suite import base
-from dm_control.utils import rewards
-from dm_env import specs
+from finsim.glbackend import set_default_backend
+
+set_default_backend()  # before dm_control reads MUJOCO_GL: no GLFW errors without a display
+
+import numpy as np  # noqa: E402
+from dm_control.rl import control  # noqa: E402
+from dm_control.suite import base  # noqa: E402
+from dm_control.utils import rewards  # noqa: E402
+from dm_env import specs  # noqa: E402
 
 from finsim import gait as gait_mod
 from finsim.checks import check_int, check_number_fields
