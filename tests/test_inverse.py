@@ -126,9 +126,10 @@ def test_zero_target_keeps_the_current_half():
 def test_gps_search_upon_failure_escapes_where_hjps_is_stuck():
     # At w_k = 0.1 every single-axis step from this gait costs more kinematic loss than it
     # gains in thrust, so HJPS stays; the paper's Algorithm 2 moves along summed axes.
+    # Both start at the current gait (start="current") so that only Algorithm 2 differs.
     cur = np.array([20.0, 20.0, 1.0, 0.0])
-    hj = searcher("hjps").search(0.8, cur, 0.9, 0.1)
-    gps = searcher("gps").search(0.8, cur, 0.9, 0.1)
+    hj = searcher("hjps", start="current").search(0.8, cur, 0.9, 0.1)
+    gps = searcher("gps", start="current").search(0.8, cur, 0.9, 0.1)
     np.testing.assert_array_equal(hj.gait, cur)
     assert gps.loss < hj.loss - 0.05
 
@@ -252,11 +253,21 @@ def test_each_candidate_set_is_one_batched_call():
     model = SurfaceModel()
     cur = np.array([30.0, 25.0, 1.25, 0.0])
     t = true_thrust(cur)
-    hj = make_searcher("hjps", model, mesh=1.0, precision=1.0).search(t, cur, 1.0, 0.0)
+    hj = make_searcher("hjps", model, mesh=1.0, precision=1.0, start="current").search(t, cur, 1.0, 0.0)
     assert model.batches == [9] and hj.n_calls == 1 and hj.n_evals == 9
     model.batches.clear()
-    gps = make_searcher("gps", model, mesh=1.0, precision=1.0).search(t, cur, 1.0, 0.0)
+    gps = make_searcher("gps", model, mesh=1.0, precision=1.0, start="current").search(t, cur, 1.0, 0.0)
     assert model.batches == [9, 3] and gps.n_calls == 2  # + the 3 summed directions
+    model.batches.clear()
+    # start="grid": the grid once per model (one call), then per search one call for the
+    # current command (the grid start is seeded from the table) and one for the poll.
+    hj = make_searcher("hjps", model, mesh=1.0, precision=1.0)
+    assert model.batches == [len(hj.grid.z[hj.grid.z[:, 1] >= 0])]
+    model.batches.clear()
+    r = hj.search(t, cur, 1.0, 0.0)
+    assert model.batches == [1, 8] and r.n_calls == 2 and r.n_evals == 9
+    make_searcher("gps", model)  # the same model: its grid is not built again
+    assert model.batches == [1, 8]
     model.batches.clear()
     mc = make_searcher("mc", model).search(0.9, cur, 1.0, 0.0)
     assert model.batches == [1, 50] and mc.n_calls == 2
@@ -280,6 +291,7 @@ def test_evaluated_points_are_cached_within_a_search():
     model = SurfaceModel()
     # without the speculative poll, whose forgotten points are evaluated but not counted
     s = make_searcher("gps", model, speculative_poll=False)
+    model.batches.clear()  # the start grid's build
     r = s.search(1.0, np.array([20.0, 20.0, 1.0, 0.0]), 0.95, 0.05)
     assert sum(model.batches) == r.n_evals
     assert r.n_evals < 8 * r.n_iterations + 4 * r.n_calls  # far fewer than without the cache

@@ -86,12 +86,16 @@ def test_gps_leaves_the_zero_amplitude_corner_where_hjps_stays():
     # From the corner, -stroke projects back onto the corner (a null move) and +stroke or
     # +-pitch alone give no thrust: HJPS's poll fails at every mesh size. GPS's
     # Algorithm 2 sums the real directions (+stroke, +pitch, ...) and finds thrust.
+    # Both start at the corner itself (start="current"): only Algorithm 2 differs.
     corner = np.array([0.0, 0.0, 1.25, 0.0])
     model = SurfaceModel()
-    hj = make_searcher("hjps", model).search(0.8, corner, 0.99, 0.01)
-    gps = make_searcher("gps", model).search(0.8, corner, 0.99, 0.01)
+    hj = make_searcher("hjps", model, start="current").search(0.8, corner, 0.99, 0.01)
+    gps = make_searcher("gps", model, start="current").search(0.8, corner, 0.99, 0.01)
     assert hj.gait[0] == 0 and hj.gait[1] == 0 and hj.thrust_n == 0
     assert gps.thrust_n > 0.4 and gps.loss < hj.loss
+    # With finsim's default start (the grid among the candidates) HJPS leaves it too.
+    hj_grid = make_searcher("hjps", model).search(0.8, corner, 0.99, 0.01)
+    assert hj_grid.thrust_n > 0.4 and hj_grid.loss < hj.loss - 0.3
 
 
 def test_reversal_start_is_the_pitch_flip_when_its_loss_is_lower():

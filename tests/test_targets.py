@@ -65,3 +65,17 @@ def test_searcher_options_reach_the_searcher_and_bad_ones_are_named():
         cl.ClosedLoopConfig(searcher_options=(("nope", "mesh", 3.0),))
     with pytest.raises(ValueError, match="must be a finite number"):
         cl.ClosedLoopConfig(searcher_options=(("gps", "mesh", float("nan")),))
+
+
+def test_pattern_start_reaches_hjps_and_gps_only_and_a_bad_one_is_named():
+    cfg = cl.config_from_dict({"pattern_start": "current"})
+    assert cfg.options_for("hjps") == {"start": "current"} == cfg.options_for("gps")
+    assert cfg.options_for("mc") == {} and cfg.options_for("map") == {}
+    assert cl.ClosedLoopConfig().options_for("gps") == {}  # "grid" is the searchers' default
+    from finsim.controllers.inverse import make_searcher
+    from finsim.controllers.inverse.analytic import AnalyticThrustModel
+
+    s = make_searcher("gps", AnalyticThrustModel(), **cfg.options_for("gps"))
+    assert s.start == "current" and s.grid is None
+    with pytest.raises(ValueError, match=r"ClosedLoopConfig.pattern_start = 'local': unknown; choose from"):
+        cl.ClosedLoopConfig(pattern_start="local")

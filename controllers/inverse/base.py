@@ -101,13 +101,17 @@ class Searcher:
         elif not isinstance(rng, np.random.Generator):
             raise ValueError(f"rng = {rng!r} must be a numpy.random.Generator or None")
         if not self.flip_in_first_call:
-            choose_start(obj)
+            self.choose_start(obj)
         z_best, n_iter = self._run(obj, rng)
         z_best = np.asarray(z_best, dtype=float).reshape(4)
         f_start = obj.evaluate(obj.z_start[None])[0]  # every searcher has evaluated it
         if obj.evaluate(z_best[None])[0] > f_start:
             z_best = obj.z_start
         return obj.result(z_best, self.name, n_iter)
+
+    def choose_start(self, obj: Objective) -> None:
+        """Set ``obj.z_start`` before :meth:`_run`: by default :func:`choose_start`."""
+        choose_start(obj)
 
     def _run(self, obj: Objective, rng: np.random.Generator):
         raise NotImplementedError(f"{type(self).__name__} must implement _run")

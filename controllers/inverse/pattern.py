@@ -39,8 +39,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from finsim.controllers.inverse.base import Searcher, check_positive
+from finsim.controllers.inverse.base import Searcher, check_positive, choose_start, reversal_flip
 from finsim.controllers.inverse.loss import Objective, project_z
+from finsim.controllers.inverse.starts import check_start, grid_start, start_grid
 
 _IMPROVE = 1e-12  # a move must lower the loss by more than this
 
@@ -116,8 +117,13 @@ class PatternSearcher(Searcher):
     """Hooke-Jeeves pattern search ("hjps"); with ``search_upon_failure`` the paper's GPS.
 
     Options: ``mesh`` (3 steps), ``precision`` (0.375 steps), ``mesh_divider`` (2),
-    ``line_batch`` (4 points per pattern-move call), plus the common options
-    (``max_evals`` default 400).
+    ``line_batch`` (4 points per pattern-move call), ``start`` (``"grid"``, finsim's
+    choice: the best of the current command, its pitch flip on a reversal and the
+    paper's experimental gaits, :mod:`finsim.controllers.inverse.starts`; or
+    ``"current"``: the current command, or its flip on a reversal where that is
+    better, the paper read as local), plus the common options (``max_evals`` default
+    400). With ``start = "grid"`` the grid's thrusts are evaluated at construction (one
+    batched call of 720 gaits, kept per forward model).
     """
 
     name = "hjps"
@@ -125,8 +131,10 @@ class PatternSearcher(Searcher):
 
     def __init__(self, forward_model, mesh: float = 3.0, precision: float = 0.375,
                  mesh_divider: float = 2.0, line_batch: int = 4, speculative_poll: bool = True,
-                 **common):
+                 start: str = "grid", **common):
         super().__init__(forward_model, **common)
+        self.start = check_start(start)
+        self.grid = start_grid(forward_model) if self.start == "grid" else None
         if not isinstance(speculative_poll, bool):
             raise ValueError(f"speculative_poll = {speculative_poll!r}: must be True or False")
         self.speculative_poll = speculative_poll
@@ -140,6 +148,13 @@ class PatternSearcher(Searcher):
                 f"precision = {precision!r} is larger than mesh = {mesh!r}; expected precision <= mesh"
             )
         self.line_batch = check_positive("line_batch", line_batch, integer=True)
+
+    def choose_start(self, obj: Objective) -> None:
+        """The initial solution of Algorithm 1 (``start`` option; module ``starts``)."""
+        if self.grid is None:
+            choose_start(obj)
+        else:
+            grid_start(obj, self.grid, reversal_flip(obj))
 
     def _run(self, obj: Objective, rng: np.random.Generator):
         x = obj.z_start.copy()

@@ -17,6 +17,7 @@ import numpy as np
 from finsim.controllers.estimation import KalmanConfig
 from finsim.controllers.inverse import MAX_TARGET_N, SEARCHERS, option_names
 from finsim.controllers.inverse.loss import check_reversal
+from finsim.controllers.inverse.starts import check_start
 from finsim.controllers.pid import PIDConfig
 from finsim import gait as gait_mod
 from finsim.checks import check_int, check_seed, is_number, load_toml
@@ -69,6 +70,10 @@ class ClosedLoopConfig:
     # How the searchers price a change of thrust sign: "motor" (the pitch flip costs
     # 2 |p| / s_p) or "free-turn" (the paper's symmetry read literally); docs/inverse.md.
     reversal_pricing: str = "motor"
+    # Where HJPS and GPS start (their option ``start``): "grid" (finsim's default: the best
+    # of the current command, its pitch flip and the paper's grid gaits) or "current"
+    # (the paper read as a local search from the current gait); docs/inverse.md.
+    pattern_start: str = "grid"
 
     def __post_init__(self):
         check_seed(self.seed, "ClosedLoopConfig.seed")
@@ -173,6 +178,7 @@ class ClosedLoopConfig:
             )
         object.__setattr__(self, "initial_gait", tuple(float(v) for v in g[0]))
         check_reversal(self.reversal_pricing, "ClosedLoopConfig.reversal_pricing")
+        check_start(self.pattern_start, "ClosedLoopConfig.pattern_start")
         opts = []
         for item in self.searchers_options_items():
             if not (isinstance(item, (tuple, list)) and len(item) == 3):
@@ -202,6 +208,8 @@ class ClosedLoopConfig:
         opts: dict = {k: v for name, k, v in self.searcher_options if name == searcher}
         if self.reversal_pricing != "motor":
             opts["reversal"] = self.reversal_pricing
+        if self.pattern_start != "grid" and "start" in option_names(searcher):
+            opts["start"] = self.pattern_start
         return opts
 
     @property

@@ -13,8 +13,10 @@ Figure numbers are the paper's.
 5. The same closed loop on the blade-element plant (the LSTM searches, the physics
    flies: model mismatch), when the main plant is the surrogate.
 6. Sensitivity of the ordering to the Monte Carlo radius (the paper's one unitless
-   constant): MC at a third and three times ``radius_steps_per_n``; and to the pricing
-   of a reversal: the loop again with ``reversal_pricing = "free-turn"``.
+   constant): MC at a third and three times ``radius_steps_per_n``; to the pricing
+   of a reversal: the loop again with ``reversal_pricing = "free-turn"``; and to where
+   HJPS and GPS start: the loop again with ``pattern_start = "current"`` (the paper
+   read as a local search from the current gait, ``docs/inverse.md``).
 7. Latency: the recorded requests of step 4 replayed per searcher in this process, one
    thread, nothing else of finsim running (:mod:`finsim.experiment.latency`): the
    worst-case times of the report. The parallel passes report throughput only.
@@ -41,7 +43,7 @@ import numpy as np
 from finsim.experiment import latency as latency_mod
 from finsim.experiment.config import ClosedLoopConfig
 from finsim.experiment.grid import run_file_name, run_grid
-from finsim.experiment.report import PAPER_TABLE3, table3, table3_markdown, write_outputs
+from finsim.experiment.report import PAPER_TABLE3, per_weight_markdown, table3, table3_markdown, write_outputs
 from finsim.progress import progress
 
 MC_RADIUS_FACTORS = (1.0 / 3.0, 3.0)  # step 6: MC radius x these, beside the default
@@ -143,7 +145,9 @@ def reproduce(config: ClosedLoopConfig, out: str | os.PathLike, workers: int, n_
     second_plant = "blade-element" if config.plant == "surrogate" else None
     mc_sweep = "mc" in config.searchers and not quick
     free_turn = not quick and config.reversal_pricing == "motor"
-    n_stages = 5 + (second_plant is not None) + mc_sweep + free_turn
+    local = tuple(n for n in ("hjps", "gps") if n in config.searchers)
+    local_start = not quick and config.pattern_start == "grid" and bool(local)
+    n_stages = 5 + (second_plant is not None) + mc_sweep + free_turn + local_start
 
     # 1. Tank data and Figure 3.
     from finsim import tank as tank_mod
@@ -265,6 +269,24 @@ def reproduce(config: ClosedLoopConfig, out: str | os.PathLike, workers: int, n_
                         "flip, docs/inverse.md). Files in `closed_loop_free_turn/`.\n\n"
                         + table3_markdown(s4) + "\n\nOrdering of the paper's searchers: "
                         + _ordering(s4) + ".\n")
+
+    # 6c. HJPS and GPS as purely local searches from the current gait.
+    if local_start:
+        k += 1
+        _stage(log, k, n_stages, "closed loop, HJPS and GPS from the current gait (pattern_start 'current')")
+        t0 = time.perf_counter()
+        cfg5 = dataclasses.replace(config, searchers=local, pattern_start="current")
+        s5 = run_grid(cfg5, out / "closed_loop_local_start", workers=workers, forward_model=forward_model)
+        timings["closed loop, local start"] = time.perf_counter() - t0
+        others = [s for s in summaries if s.searcher not in local]
+        sections.append("## Sensitivity to the start of the pattern searches\n\n"
+                        "HJPS and GPS again with `pattern_start = \"current\"`: Algorithm 1's "
+                        "initial solution is the current command (its pitch flip on a reversal "
+                        "where that is cheaper), without the experimental grid among the "
+                        "candidates (finsim's default, docs/inverse.md). MC and MAP as in "
+                        "Table 3. Files in `closed_loop_local_start/`.\n\n"
+                        + table3_markdown(s5) + "\n\n" + per_weight_markdown(s5) + "\n\nOrdering of the paper's searchers: "
+                        + _ordering(list(s5) + others) + ".\n")
 
     # 7. Latency, alone.
     k += 1
