@@ -31,8 +31,10 @@ turned, pitch history negated), so both halves form one connected box in which t
 sign carries the thrust sign. The forward model is still asked for positive-half gaits
 only and the paper's symmetry gives the thrust of the other half: ``T(s, -p, f, o) =
 -T(s, p, f, o)`` in motor coordinates. ``L_k`` is measured in motor space from the
-actual current gait, so a reversal costs the pitch flip, and every search starts at the
-projected current motor command, whatever the sign of the request.
+actual current gait, so a reversal costs the pitch flip. ``z_start`` begins as the
+projected current motor command, whatever the sign of the request; a searcher may move it
+before it searches (``base.choose_start``: the pitch flip on a reversal; the pattern
+searches' ``starts.grid_start``), by loss.
 :meth:`Objective.result` returns the answer in the paper's notation.
 
 Domain: searchers *project* candidates (``finsim.gait.project_motor``: clip to the

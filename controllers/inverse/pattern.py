@@ -4,8 +4,10 @@ Step of the data flow: thrust request -> **inverse model** -> next gait.
 
 Both work in normalised motor space (``finsim.gait.to_motor``, ``to_normalised``: one
 unit = one equivalent step size, so the mesh is in step sizes; one box for both thrust
-signs), start from the projected current motor command, and follow the paper's outline
-(Algorithm 1; Hooke and Jeeves 1961):
+signs), start at Algorithm 1's initial solution (option ``start``: by default the
+lowest-loss of the projected current motor command, its pitch flip on a reversal and the
+paper's experimental gaits, :mod:`finsim.controllers.inverse.starts`), and follow the
+paper's outline (Algorithm 1; Hooke and Jeeves 1961):
 
 * **poll**: the ``2 * 4`` mesh neighbours ``x +- m e_i`` are evaluated in ONE batched
   call (a *complete* poll: the best neighbour is taken, so the result does not depend
