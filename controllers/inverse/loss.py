@@ -111,15 +111,20 @@ def check_target(target_thrust_n) -> float:
     return t
 
 
-def check_reversal(reversal, name: str = "reversal") -> str:
-    """Validate a reversal pricing (``REVERSAL_PRICINGS``); returns it.
+def check_choice(value, choices, name: str) -> str:
+    """Validate ``value`` as one of ``choices`` (a tuple of str); returns it.
 
     Raises:
       ValueError: naming ``name``, the value and the choices.
     """
-    if reversal not in REVERSAL_PRICINGS:
-        raise ValueError(f"{name} = {reversal!r}: unknown; choose from {list(REVERSAL_PRICINGS)}")
-    return reversal
+    if value not in choices:
+        raise ValueError(f"{name} = {value!r}: unknown; choose from {list(choices)}")
+    return value
+
+
+def check_reversal(reversal, name: str = "reversal") -> str:
+    """Validate a reversal pricing (``REVERSAL_PRICINGS``); returns it (``ValueError`` if not)."""
+    return check_choice(reversal, REVERSAL_PRICINGS, name)
 
 
 def check_weights(w_t, w_k, w_e) -> tuple[float, float, float]:

@@ -46,21 +46,15 @@ from typing import Final
 import numpy as np
 
 from finsim import gait as gait_mod
-from finsim.controllers.inverse.loss import ForwardModelError, Objective, has_power
+from finsim.controllers.inverse.loss import ForwardModelError, Objective, check_choice, has_power
 
 STARTS: Final = ("grid", "current")  # where a pattern search starts
 _GRID_CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 
 
 def check_start(start, name: str = "start") -> str:
-    """Validate a start rule (``STARTS``); returns it.
-
-    Raises:
-      ValueError: naming ``name``, the value and the choices.
-    """
-    if start not in STARTS:
-        raise ValueError(f"{name} = {start!r}: unknown; choose from {list(STARTS)}")
-    return start
+    """Validate a start rule (``STARTS``); returns it (``ValueError`` naming ``name`` if not)."""
+    return check_choice(start, STARTS, name)
 
 
 class StartGrid:
