@@ -40,7 +40,10 @@ class _SourceTreeFinder(importlib.abc.MetaPathFinder):
 
 if (_SOURCE_CONTROLLERS / "__init__.py").is_file() and not any(
         isinstance(f, _SourceTreeFinder) for f in sys.meta_path):
-    sys.meta_path.append(_SourceTreeFinder())
+    # First, before an editable install's finder: a second checkout of the same project
+    # (a git worktree) run with PYTHONPATH=<it> must import its own controllers, not the
+    # ones of the checkout the virtual environment was installed from.
+    sys.meta_path.insert(0, _SourceTreeFinder())
 
 from finsim.threads import pin_native_pools as _pin_native_pools  # noqa: E402
 

@@ -4,6 +4,8 @@ no top-level name but finsim, the MJCF models as package data, one version sourc
 from __future__ import annotations
 
 import tomllib
+
+import pytest
 from pathlib import Path
 
 import finsim
@@ -54,3 +56,13 @@ def test_one_version_source_and_a_license():
     assert PYPROJECT["project"]["license"] == "Apache-2.0"
     assert "Apache License" in (REPO / "LICENSE").read_text()
     assert finsim.__version__.count(".") == 2
+
+
+def test_source_checkout_imports_its_own_controllers():
+    """finsim.controllers of a checkout comes from the controllers/ beside that finsim/."""
+    import finsim.controllers
+
+    repo = Path(finsim.__file__).resolve().parent.parent
+    if not (repo / "controllers" / "__init__.py").is_file():
+        pytest.skip("an installed finsim: controllers ship inside the package")
+    assert Path(finsim.controllers.__file__).resolve() == repo / "controllers" / "__init__.py"

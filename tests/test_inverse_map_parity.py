@@ -1,0 +1,50 @@
+"""The ``map`` searcher's answers on recorded requests: the same as before its speed-ups.
+
+``tests/data/map_reference.npz`` was recorded by ``scripts/record_map_reference.py``
+with the code before the speed-ups (base ``ac42456``): 1200 requests along the chains of
+``scripts/benchmark_inverse.py`` (both request kinds, three weights). Replaying them must
+give the same gaits and losses (1e-6 relative; bit-identical with the same backend) and
+the same evaluation counts.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+REF = Path(__file__).parent / "data" / "map_reference.npz"
+
+
+@pytest.fixture(scope="module")
+def replay():
+    from finsim.controllers.inverse import make_searcher
+    from finsim.surrogate import resolve_forward_model
+
+    ref = dict(np.load(REF))
+    s = make_searcher("map", resolve_forward_model("lstm", "--model"))
+    out = [s.search(float(t), c, w, 1 - w) for t, c, w in zip(ref["target_n"], ref["current"], ref["w_t"])]
+    return ref, out
+
+
+def test_map_answers_match_the_recorded_ones(replay):
+    ref, out = replay
+    gait = np.array([r.gait for r in out])
+    np.testing.assert_allclose(gait, ref["gait"], rtol=1e-6, atol=1e-9)
+    for name in ("loss", "thrust_n", "thrust_loss_n", "kinematic_loss", "start_loss"):
+        np.testing.assert_allclose([getattr(r, name) for r in out], ref[name], rtol=1e-6, atol=1e-9,
+                                   err_msg=name)
+    np.testing.assert_array_equal([r.n_evals for r in out], ref["n_evals"])
+    np.testing.assert_array_equal([r.n_calls for r in out], ref["n_calls"])
+    assert max(r.n_calls for r in out) <= 3
+
+
+def test_map_answers_bit_identical_with_the_fused_kernel(replay):
+    from finsim.surrogate import fused
+
+    if not fused.preferred():
+        pytest.skip("recorded with the fused LSTM kernel; another backend rounds differently")
+    ref, out = replay
+    np.testing.assert_array_equal(np.array([r.gait for r in out]), ref["gait"])
+    np.testing.assert_array_equal([r.loss for r in out], ref["loss"])
