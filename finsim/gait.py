@@ -51,6 +51,9 @@ import dataclasses
 from typing import Final
 
 import numpy as np
+from numpy._core import umath as _umath
+
+_clip = _umath.clip  # the ufunc np.clip calls, without np.clip's Python wrapper (same values)
 
 COLUMNS: Final = ("stroke_amp_deg", "pitch_amp_deg", "flap_freq_hz", "offset_cycles")
 UNITS: Final = ("deg", "deg", "Hz", "cycle")
@@ -248,11 +251,11 @@ def project_to_domain(gaits) -> np.ndarray:
 def _project(g: np.ndarray, lower, upper) -> np.ndarray:
     """Clip ``g`` ``(n, 4)`` to ``lower..upper``, then each amplitude (its sign kept) to its
     attainability line at the clipped frequency; a new array."""
-    g = np.clip(g, lower, upper)
+    g = _clip(g, lower, upper)
     ff = g[:, 2]
     g[:, 0] = np.minimum(g[:, 0], STROKE_LINE_DEG[0] - STROKE_LINE_DEG[1] * ff)
     p_max = PITCH_LINE_DEG[0] - PITCH_LINE_DEG[1] * ff
-    g[:, 1] = np.clip(g[:, 1], -p_max, p_max)  # = minimum(p, p_max) where p >= 0
+    g[:, 1] = _clip(g[:, 1], -p_max, p_max)  # = minimum(p, p_max) where p >= 0
     return g
 
 

@@ -48,3 +48,41 @@ def test_map_answers_bit_identical_with_the_fused_kernel(replay):
     ref, out = replay
     np.testing.assert_array_equal(np.array([r.gait for r in out]), ref["gait"])
     np.testing.assert_array_equal([r.loss for r in out], ref["loss"])
+
+
+def test_project_z_is_the_gait_functions_composed():
+    from finsim import gait as gait_mod
+    from finsim.controllers.inverse.loss import project_z
+
+    z = np.random.default_rng(3).uniform(-20, 40, size=(500, 4))
+    old = gait_mod.to_normalised(gait_mod.project_motor(gait_mod.from_normalised(z)))
+    np.testing.assert_array_equal(project_z(z), old)
+    bad = z[:2].copy()
+    bad[1, 2] = np.nan
+    with pytest.raises(ValueError, match="is not finite"):
+        project_z(bad)
+
+
+def test_objective_answers_a_row_as_a_fresh_objective_would():
+    """terms() of a row answered in a batch: bit-identical to a fresh evaluation; forget drops it."""
+    from finsim.controllers.inverse.loss import Objective, project_z
+    from finsim.surrogate import resolve_forward_model
+
+    fm = resolve_forward_model("lstm", "--model")
+    cur = np.array([20.0, 25.0, 1.5, 0.1])
+    z = project_z(np.random.default_rng(4).uniform(0, 12, size=(9, 4)))
+    obj = Objective(fm, 0.4, cur, 0.9, 0.1)
+    batch = obj.terms(z)
+    calls = obj.n_calls
+    for i in (0, 4, 8):
+        fresh = Objective(fm, 0.4, cur, 0.9, 0.1)
+        fresh.seed(z[i:i + 1], batch[1][i:i + 1])  # the batch's thrust: the row's arithmetic only
+        want = fresh.terms(z[i:i + 1])
+        got = obj.terms(z[i:i + 1])
+        for a, b in zip(got, want):
+            np.testing.assert_array_equal(a, b)
+    assert obj.n_calls == calls  # answered without a forward call
+    obj.forget(obj.keys(z[:1]))
+    assert obj.n_evals == len(z) - 1
+    obj.terms(z[:1])
+    assert obj.n_evals == len(z) and obj.n_calls == calls + 1

@@ -164,10 +164,20 @@ def has_power(forward_model) -> bool:
     return bool(getattr(forward_model, "has_power", True))
 
 
+_STEPS: Final = np.asarray(gait_mod.STEP_SIZES, dtype=float)  # (4,) step sizes of the normalisation
+
+
 def project_z(z) -> np.ndarray:
-    """Project normalised motor-space points ``(k, 4)`` onto the domain (bounds + lines)."""
-    m = gait_mod.from_normalised(np.atleast_2d(z))
-    return gait_mod.to_normalised(gait_mod.project_motor(m))
+    """Project normalised motor-space points ``(k, 4)`` onto the domain (bounds + lines).
+
+    ``to_normalised(project_motor(from_normalised(z)))`` with the same arithmetic, without
+    the wrappers' checks but the finiteness one (a NaN raises as ``as_gaits`` does).
+    """
+    g = gait_mod._project(np.atleast_2d(np.asarray(z, dtype=float)) * _STEPS,
+                          gait_mod.MOTOR_LOWER, gait_mod.MOTOR_UPPER)
+    if not np.isfinite(g).all():
+        gait_mod.as_gaits(g)  # raises naming the row and column
+    return g / _STEPS
 
 
 def motor_to_positive(m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -241,6 +251,9 @@ class Objective:
         self.z_start = project_z(self.z_current)[0]  # (4,) in the domain
         # key -> (thrust_n of the command (signed), power_w)
         self._cache: dict[tuple, tuple[float, float]] = {}
+        # exact bytes of a (4,) float64 row -> (the five (k,) arrays of a terms() call, row):
+        # terms() of a row it has already answered, without keys or lookups (see terms)
+        self._rows: dict[bytes, tuple[tuple, int]] = {}
         self.n_evals = 0
         self.n_calls = 0
 
@@ -258,7 +271,7 @@ class Objective:
     def keys(z) -> list[tuple]:
         """Cache keys of the rows of ``z`` ``(k, 4)``: :meth:`key` of each row, in one rounding."""
         rounded = np.round(np.asarray(z, dtype=float).reshape(-1, 4), _KEY_DECIMALS) + 0.0
-        return [tuple(r) for r in rounded.tolist()]
+        return list(map(tuple, rounded.tolist()))
 
     def _fill(self, z: np.ndarray, keys: list[tuple] | None = None) -> None:
         new_keys, new_rows = [], []
@@ -313,6 +326,7 @@ class Objective:
         never been asked, so the budget and a later request of them are as without the
         speculation. The forward call stays counted in ``n_calls`` (it was made anyway).
         """
+        self._rows.clear()  # a forgotten point may be evaluated again (in another batch)
         for k in keys:
             if self._cache.pop(k, None) is not None:
                 self.n_evals -= 1
@@ -338,6 +352,11 @@ class Objective:
         the signed thrust of the command.
         """
         z = np.atleast_2d(np.asarray(z, dtype=float))
+        if z.shape[0] == 1:  # a row already answered (the base's start and answer checks)
+            hit = self._rows.get(np.ascontiguousarray(z).tobytes())
+            if hit is not None:
+                arrays, i = hit
+                return tuple(a[i:i + 1].copy() for a in arrays)
         keys = self.keys(z)
         self._fill(z, keys)
         cache = self._cache
@@ -348,7 +367,16 @@ class Objective:
         le = (self.efficiency_loss(gait_mod.motor_sign(z) * thrust, power) if self.w_e > 0
               else np.zeros(len(z)))  # efficiency of the fin in its own direction
         loss = self.w_t * lt + self.w_k * lk + self.w_e * le
-        return loss, thrust, lt, lk, le
+        # Remember each row's answer by its exact bits: a row's terms depend only on its
+        # bits and its cache entry, which stays until forget() (which clears this too).
+        # Elementwise arithmetic and the row-wise L_k sum give a row the same bits in
+        # any batch (tests/test_inverse_map_parity.py).
+        out = (loss, thrust, lt, lk, le)
+        raw = np.ascontiguousarray(z).tobytes()
+        rows = self._rows
+        for i in range(z.shape[0]):
+            rows[raw[32 * i:32 * i + 32]] = (out, i)
+        return out
 
     def _kinematic_loss(self, z: np.ndarray) -> np.ndarray:
         """``L_k`` of normalised motor-space points ``(k, 4)`` from the actual current gait, steps."""

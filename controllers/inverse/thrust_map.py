@@ -73,6 +73,7 @@ import weakref
 from pathlib import Path
 
 import numpy as np
+from numpy._core import umath as _umath
 
 from finsim.controllers.inverse.base import Searcher, check_positive, reversal_flip
 from finsim.controllers.inverse.loss import ForwardModelError, Objective, has_power, motor_to_positive, project_z
@@ -80,6 +81,7 @@ from finsim import gait as gait_mod
 
 _MAP_CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 _BUILD_BATCH = 4096  # gaits per forward call while building the map
+_clip = _umath.clip  # the ufunc np.clip calls, without its Python wrapper (same values)
 _MAP_FORMAT = "finsim-map-1"  # part of the disk-cache key: change it when the stored values change
 
 
@@ -156,18 +158,22 @@ class ThrustMap:
         # (nodes, 5): thrust and gradient per node, gathered together by interpolate()
         self._values = np.concatenate([self.grid_thrust_n[..., None], self.grid_grad],
                                       axis=-1).reshape(-1, 5)
-        self._bits = np.array([[(c >> b) & 1 for b in range(4)] for c in range(16)])  # (16, 4)
+        bits = np.array([[(c >> b) & 1 for b in range(4)] for c in range(16)])  # (16, 4) cell corners
+        self._corner = bits == 1  # (16, 4): corner c takes the upper node along axis a
         self._strides = np.array([int(np.prod(shape[a + 1:])) for a in range(4)])
+        self._corner_offsets = bits @ self._strides  # (16,) flat offset of each corner from the cell's origin
+        self._i_max = self._n - 2  # (4,) last cell origin along each axis
         self.z_sq = np.einsum("ij,ij->i", self.z, self.z)  # (m,) |z|^2, for the starts' L_k
 
     def interpolate(self, z) -> tuple[np.ndarray, np.ndarray]:
         """Multilinear interpolation at normalised points ``(k, 4)``: thrust ``(k,)``, grad ``(k, 4)``."""
         z = np.atleast_2d(np.asarray(z, dtype=float))
         u = (z - self._lo) / self._h
-        i0 = np.clip(np.floor(u).astype(int), 0, self._n - 2)  # (k, 4)
-        t = np.clip(u - i0, 0.0, 1.0)
-        flat = (i0[:, None, :] + self._bits[None]) @ self._strides  # (k, 16)
-        w = np.prod(np.where(self._bits[None] == 1, t[:, None, :], 1.0 - t[:, None, :]), axis=2)
+        i0 = _clip(np.floor(u).astype(int), 0, self._i_max)  # (k, 4) cell origins
+        t = _clip(u - i0, 0.0, 1.0)  # (k, 4) position in the cell
+        flat = (i0 @ self._strides)[:, None] + self._corner_offsets  # (k, 16) corner nodes
+        tc = t[:, None, :]
+        w = np.where(self._corner, tc, 1.0 - tc).prod(axis=2)  # (k, 16) corner weights
         v = np.einsum("kc,kcj->kj", w, self._values[flat])  # (k, 5)
         return v[:, 0], v[:, 1:]
 
@@ -273,36 +279,66 @@ class ThrustMapSearcher(Searcher):
         self.tol_n = check_positive("tol_n", tol_n, allow_zero=True)
         self.step_scales = tuple(check_positive("step_scales", a) for a in step_scales)
         self.map = thrust_map(forward_model, self.map_spacing_steps)
+        self._buffers = None  # warm_starts' work arrays over the map's points, made on first use
 
     def warm_starts(self, obj: Objective) -> tuple[np.ndarray, np.ndarray]:
-        """Map starts ``(s, 4)`` and their thrust ``(s,)`` (N) for one request."""
+        """Map starts ``(s, 4)`` and their thrust ``(s,)`` (N) for one request.
+
+        The passes over the map's ``m`` points write into buffers kept by the searcher
+        (``(m,)`` float64, allocated once: a fresh 200 kB temporary per pass cost more
+        than the arithmetic), so one searcher object must not search from two threads
+        at once.
+        """
         mp = self.map
-        lt = np.abs(obj.target_n - mp.thrust_n)
+        buf = self._buffers
+        if buf is None:
+            m = len(mp.thrust_n)
+            buf = self._buffers = (np.empty(m), np.empty(m), np.empty(m), np.empty(m), np.empty(m, dtype=bool))
+        lt, lk, approx, tmp, near_mask = buf
+        np.subtract(obj.target_n, mp.thrust_n, out=lt)
+        np.abs(lt, out=lt)  # L_t of every map point, N
         # |z - z_c|^2 = |z|^2 - 2 z . z_c + |z_c|^2 (one matrix-vector product)
         zc = obj.z_current
-        lk = np.sqrt(np.maximum(mp.z_sq - 2.0 * (mp.z @ zc) + float(zc @ zc), 0.0))
-        approx = obj.w_t * lt + obj.w_k * lk
+        np.matmul(mp.z, zc, out=lk)
+        np.multiply(2.0, lk, out=lk)
+        np.subtract(mp.z_sq, lk, out=lk)
+        np.add(lk, float(zc @ zc), out=lk)
+        np.maximum(lk, 0.0, out=lk)
+        np.sqrt(lk, out=lk)  # L_k of every map point, steps
+        np.multiply(obj.w_t, lt, out=approx)
+        np.add(approx, np.multiply(obj.w_k, lk, out=tmp), out=approx)  # w_t L_t + w_k L_k
         if obj.w_e > 0.0 and mp.power_w is not None:
             approx = approx + obj.w_e * obj.efficiency_loss(mp.thrust_n, mp.power_w)
         min_sep2 = (2.0 * self.map_spacing_steps) ** 2
-        chosen: list[int] = []
         # the best few dozen by the map's loss, in order (argpartition, not a full sort)
         top = min(len(approx), 64)
         cand = np.argpartition(approx, top - 1)[:top]
         cand = cand[np.argsort(approx[cand], kind="stable")]
-        zs = mp.z[cand]
-        for j, i in enumerate(cand):
-            if len(chosen) >= self.n_starts:
-                break
-            if all(float(np.sum((zs[j] - mp.z[c]) ** 2)) >= min_sep2 for c in chosen):
-                chosen.append(int(i))
+        # at least 2 map spacings apart: ((a + b) + c) + d of the squared differences, the
+        # order of np.sum over 4 values, in Python floats (a few rows are looked at)
+        chosen: list[int] = []
+        chosen_z: list[list[float]] = []
+        n_starts = self.n_starts
+        if n_starts:
+            for i, (a0, a1, a2, a3) in zip(cand.tolist(), mp.z[cand].tolist()):
+                for b0, b1, b2, b3 in chosen_z:
+                    d0, d1, d2, d3 = a0 - b0, a1 - b1, a2 - b2, a3 - b3
+                    if d0 * d0 + d1 * d1 + d2 * d2 + d3 * d3 < min_sep2:
+                        break
+                else:
+                    chosen.append(i)
+                    chosen_z.append((a0, a1, a2, a3))
+                    if len(chosen) >= n_starts:
+                        break
         if self.n_nearest:
-            near = np.flatnonzero(lt <= self.thrust_tol_n)
+            np.less_equal(lt, self.thrust_tol_n, out=near_mask)
+            near = np.flatnonzero(near_mask)
             if len(near):
-                order = near[np.argpartition(lk[near], min(self.n_nearest, len(near)) - 1)[: self.n_nearest]]
-                for i in order[np.argsort(lk[order], kind="stable")]:
-                    if int(i) not in chosen:
-                        chosen.append(int(i))
+                lk_near = lk[near]
+                order = near[np.argpartition(lk_near, min(self.n_nearest, len(near)) - 1)[: self.n_nearest]]
+                for i in order[np.argsort(lk[order], kind="stable")].tolist():
+                    if i not in chosen:
+                        chosen.append(i)
         idx = np.asarray(chosen, dtype=int)
         return mp.z[idx], mp.thrust_n[idx]
 
@@ -338,18 +374,17 @@ class ThrustMapSearcher(Searcher):
     def _run(self, obj: Objective, rng: np.random.Generator):
         mp = self.map
         z_map, t_map = self.warm_starts(obj)
-        own = [obj.z_start]
         flip = reversal_flip(obj)
-        if flip is not None:  # a reversal: the pitch flip is a start too, in the same call
-            own.append(flip)
-        own = np.asarray(own)
-        t_own, g_own = mp.interpolate(own)
+        # a reversal: the pitch flip is a start too, in the same call
+        own = obj.z_start[None] if flip is None else np.vstack([obj.z_start, flip])
+        n_own = len(own)
         if obj.w_e == 0.0:
             obj.seed(z_map, t_map)  # the model's own values: no forward call needed
-        _, g_map = mp.interpolate(z_map) if len(z_map) else (None, np.zeros((0, 4)))
         starts = np.vstack([own, z_map])
-        thrust_est = np.concatenate([t_own, t_map])
-        grads = np.vstack([g_own, g_map])
+        # one interpolation for all starts (row by row the same arithmetic as one per
+        # group); the map points keep their own thrust, the others the interpolated one
+        t_est, grads = mp.interpolate(starts)
+        thrust_est = np.concatenate([t_est[:n_own], t_map])
         # Call 1: the start (and its flip) and the first Newton step of every start.
         steps = self.newton_steps(obj, starts, thrust_est, grads)
         pts = np.vstack([starts, steps])
@@ -377,8 +412,11 @@ class ThrustMapSearcher(Searcher):
             corr = ((cur_t - prev_t) - np.einsum("ij,ij->i", g, s)) / np.where(sec, ss, 1.0)
             g = g + np.where(sec, corr, 0.0)[:, None] * s
             nxt = self.newton_steps(obj, cur_z, cur_t, g)
-            scaled = [cur_z + a * (nxt - cur_z) for a in self.step_scales]
-            cand = np.vstack([nxt, project_z(np.vstack(scaled))]) if scaled else nxt
+            if self.step_scales:
+                step = nxt - cur_z
+                cand = np.vstack([nxt, project_z(np.vstack([cur_z + a * step for a in self.step_scales]))])
+            else:
+                cand = nxt
             loss_a, thrust_a, _, _, _ = obj.terms(cand)  # ONE call for every live start
             n_iter += 1
             k = int(np.argmin(loss_a))
