@@ -104,55 +104,95 @@ class PositionKalman:
             raise ValueError(
                 f"PositionKalman: config must be a KalmanConfig, got {type(self.config).__name__}"
             )
-        self.kf = KalmanFilter(dim_x=2, dim_z=1, dim_u=1)
-        self.kf.H = np.array([[1.0, 0.0]])
-        self.kf.R = np.array([[self.config.position_noise_m**2]])
+        self._kf = KalmanFilter(dim_x=2, dim_z=1, dim_u=1)
+        self._kf.H = np.array([[1.0, 0.0]])
+        self._kf.R = np.array([[self.config.position_noise_m**2]])
+        self._r = float(self._kf.R[0, 0])  # R, m^2
+        # the estimate between syncs of self._kf (see the kf property): x as two floats
+        # (m, m/s), P (2, 2), the last gain (2 floats), innovation (m) and its variance
+        self._x = (0.0, 0.0)
+        self._P = np.zeros((2, 2))
+        self._k = self._y = self._s = None
+        self._synced = False
         self.time_s = 0.0
-        self._models: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._models: dict[float, tuple] = {}
         self.reset(0.0, 0.0)
 
     def reset(self, position_m: float, time_s: float, velocity_m_s: float = 0.0) -> None:
         """Start at ``position_m`` (m), ``velocity_m_s`` at ``time_s`` with the prior covariance."""
         c = self.config
-        self.kf.x = np.array([[float(position_m)], [float(velocity_m_s)]])
-        self.kf.P = np.diag([c.initial_position_std_m**2, c.initial_velocity_std_m_s**2])
+        self._x = (float(position_m), float(velocity_m_s))
+        self._P = np.diag([c.initial_position_std_m**2, c.initial_velocity_std_m_s**2])
+        self._synced = False
         self.time_s = float(time_s)
 
     def _model(self, dt_s: float):
-        """``(F, B, Q)`` over ``dt_s``, kept per interval (the sensor's is one or two values)."""
+        """``(F, B, Q, (dt, B[0], B[1]))`` over ``dt_s``, kept per interval (the sensor's is one or two values)."""
         m = self._models.get(dt_s)
         if m is None:
             if len(self._models) > 64:
                 self._models.clear()
             F, B = transition(dt_s)
-            m = self._models[dt_s] = (F, B, process_noise(dt_s, self.config.accel_noise_psd_m2_s3))
+            m = self._models[dt_s] = (F, B, process_noise(dt_s, self.config.accel_noise_psd_m2_s3),
+                                      (float(F[0, 1]), float(B[0, 0]), float(B[1, 0])))
         return m
 
     # The predict and update below are filterpy's ``KalmanFilter.predict(u, B, F, Q)`` and
-    # ``update(z)`` (filterpy 1.4.5) with the same numpy calls on the same operands in the
-    # same order, so the estimates are bit-identical (tests/test_estimation.py compares them
-    # with filterpy's own methods), without its per-call bookkeeping (prior/posterior
+    # ``update(z)`` (filterpy 1.4.5), so the estimates are bit-identical to filterpy's own
+    # methods (tests/test_estimation.py), without its per-call bookkeeping (prior/posterior
     # copies, a deepcopy of z, likelihood resets): the closed loop calls them once per
-    # position sample, ~30 times a cycle.
+    # position sample, ~30 times a cycle. The state and the update run in Python floats:
+    # with H = [1, 0] and F = [[1, dt], [0, 1]] every entry of filterpy's matrix products
+    # is a single product, a sum of a product and an exact term (a factor 1 or 0), or
+    # ``x0 + dt x1``; written out, they are the same roundings. The one product numpy's
+    # BLAS may fuse (a multiply-add in ``F P F'``) stays a numpy call on the same operands.
     def _predict(self, dt_s: float, accel_m_s2: float) -> None:
         if dt_s <= 0:
             return
-        F, B, Q = self._model(dt_s)
-        kf = self.kf
-        kf.x = np.dot(F, kf.x) + np.dot(B, np.array([[accel_m_s2]]))
-        kf.P = kf._alpha_sq * np.dot(np.dot(F, kf.P), F.T) + Q
+        F, B, Q, (dt, b0, b1) = self._model(dt_s)
+        # x = F x + B u: (1 x0 + dt x1, 0 x0 + 1 x1) + (b0 u, b1 u)
+        x0, x1 = self._x
+        u = float(accel_m_s2)
+        self._x = ((x0 + dt * x1) + b0 * u, x1 + b1 * u)
+        P = np.dot(np.dot(F, self._P), F.T)
+        alpha_sq = self._kf._alpha_sq
+        if alpha_sq != 1.0:  # filterpy's fading memory (1: none); x * 1.0 is x
+            P = alpha_sq * P
+        self._P = P + Q
+        self._synced = False
 
     def _update(self, z_m: float) -> None:
-        kf = self.kf
-        H, R = kf.H, kf.R
-        y = np.array([[z_m]]) - np.dot(H, kf.x)
-        PHT = np.dot(kf.P, H.T)
-        S = np.dot(H, PHT) + R
-        K = np.dot(PHT, np.linalg.inv(S))
-        kf.x = kf.x + np.dot(K, y)
-        I_KH = kf._I - np.dot(K, H)
-        kf.P = np.dot(np.dot(I_KH, kf.P), I_KH.T) + np.dot(np.dot(K, R), K.T)
-        kf.K, kf.y, kf.S = K, y, S
+        r = self._r
+        (p00, p01), (p10, p11) = self._P.tolist()
+        x0, x1 = self._x
+        y = z_m - x0  # z - H x
+        S = p00 + r  # H P H' + R
+        inv_s = 1.0 / S  # numpy's inverse of a 1 x 1 matrix
+        k0, k1 = p00 * inv_s, p10 * inv_s  # K = P H' S^-1
+        self._x = (x0 + k0 * y, x1 + k1 * y)
+        # P = (I - K H) P (I - K H)' + K R K', I - K H = [[a, 0], [b, 1]]
+        a, b = 1.0 - k0, -k1
+        a00, a01 = a * p00, a * p01
+        a10, a11 = b * p00 + p10, b * p01 + p11
+        kr0, kr1 = k0 * r, k1 * r
+        self._P = np.array([[a00 * a + kr0 * k0, (a00 * b + a01) + kr0 * k1],
+                            [a10 * a + kr1 * k0, (a10 * b + a11) + kr1 * k1]])
+        self._k, self._y, self._s = (k0, k1), y, S
+        self._synced = False
+
+    @property
+    def kf(self) -> KalmanFilter:
+        """The ``filterpy.kalman.KalmanFilter`` holding the estimate (``x``, ``P``, ``K``, ``y``, ``S``)."""
+        kf = self._kf
+        if not self._synced:
+            kf.x = np.array([[self._x[0]], [self._x[1]]])
+            kf.P = self._P.copy()
+            if self._k is not None:
+                kf.K = np.array([[self._k[0]], [self._k[1]]])
+                kf.y = np.array([[self._y]])
+                kf.S = np.array([[self._s]])
+            self._synced = True
+        return kf
 
     def update_sample(self, time_s: float, position_m: float, accel_m_s2: float = 0.0) -> None:
         """Predict to one sample time (s) and update with its reading (m); the closed loop's call.
@@ -212,11 +252,13 @@ class PositionKalman:
 
     @property
     def position_m(self) -> float:
-        return float(self.kf.x[0, 0])
+        """Estimated position, m."""
+        return self._x[0]
 
     @property
     def velocity_m_s(self) -> float:
-        return float(self.kf.x[1, 0])
+        """Estimated velocity, m/s."""
+        return self._x[1]
 
     @property
     def gain(self) -> np.ndarray:
@@ -226,4 +268,4 @@ class PositionKalman:
     @property
     def covariance(self) -> np.ndarray:
         """Posterior covariance ``P (2, 2)`` (m^2, m^2/s, m^2/s^2)."""
-        return np.array(self.kf.P, dtype=float)
+        return np.array(self._P, dtype=float)

@@ -156,3 +156,45 @@ def test_one_sample_path_checks_like_the_array_path():
         kf.update_samples([1.1], [float("nan")])
     with pytest.raises(ValueError, match="increase"):
         kf.update_samples([0.5], [0.0])
+
+
+@pytest.mark.parametrize("psd, noise", [(0.01, 0.02), (0.3, 0.005), (1e-5, 0.1)])
+def test_scalar_filter_is_filterpys_filter_over_long_irregular_runs(psd, noise):
+    """The closed-form update (Python floats) against filterpy's own predict/update.
+
+    2000 samples with irregular intervals and predict_to splits (as the closed loop
+    makes them): the estimate within 1e-12 relative of filterpy's, and on this
+    machine's numpy bit-identical.
+    """
+    from filterpy.kalman import KalmanFilter
+
+    from finsim.controllers.estimation import KalmanConfig, PositionKalman, process_noise, transition
+
+    rng = np.random.default_rng(11)
+    kf = PositionKalman(KalmanConfig(position_noise_m=noise, accel_noise_psd_m2_s3=psd))
+    kf.reset(-0.7, 0.0, velocity_m_s=0.2)
+    ref = KalmanFilter(dim_x=2, dim_z=1, dim_u=1)
+    ref.H = np.array([[1.0, 0.0]])
+    ref.R = np.array([[noise ** 2]])
+    ref.x = kf.kf.x.copy()
+    ref.P = kf.kf.P.copy()
+    t_prev = 0.0
+    for tk in np.cumsum(rng.uniform(0.001, 0.05, size=2000)):
+        ak = float(rng.normal(0.0, 0.5))
+        if rng.random() < 0.3:  # a cycle boundary between samples
+            t_mid = t_prev + 0.5 * (tk - t_prev)
+            kf.predict_to(t_mid)
+            F, B = transition(t_mid - t_prev)
+            ref.predict(u=np.array([[0.0]]), B=B, F=F, Q=process_noise(t_mid - t_prev, psd))
+            t_prev = t_mid
+        zk = float(rng.normal(0.3, 0.5))
+        kf.update_sample(tk, zk, accel_m_s2=ak)
+        F, B = transition(tk - t_prev)
+        ref.predict(u=np.array([[ak]]), B=B, F=F, Q=process_noise(tk - t_prev, psd))
+        ref.update(np.array([[zk]]))
+        t_prev = tk
+        np.testing.assert_allclose([kf.position_m, kf.velocity_m_s], ref.x[:, 0], rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(kf.covariance, ref.P, rtol=1e-12, atol=1e-18)
+        np.testing.assert_array_equal(kf.kf.x, ref.x)
+        np.testing.assert_array_equal(kf.kf.P, ref.P)
+        np.testing.assert_array_equal(kf.gain, ref.K)
