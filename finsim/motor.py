@@ -287,11 +287,17 @@ def _interp(table, amp_deg, ff_hz, phase_cycles, fields: tuple[int, ...] = (2, 3
     k1 = (k0 + 1) % TABLE_PHASES
     wp = p - np.floor(p)
     sign = np.where(np.asarray(amp_deg) < 0, -1.0, 1.0)[:, None]
+    wq = 1 - wp
+    n_f = len(freqs)
     outs = []
     for t in (table[f] for f in fields):
+        flat_t = np.ascontiguousarray(t).reshape(-1)  # (amps * freqs * TABLE_PHASES,), a view
+
         def corner(ii, jj):
-            rows = t[ii, jj]  # (n, TABLE_PHASES)
-            return (np.take_along_axis(rows, k0, 1) * (1 - wp) + np.take_along_axis(rows, k1, 1) * wp)
+            # t[ii[r], jj[r], k[r, s]] by one flat gather: the values take_along_axis of
+            # the rows t[ii, jj] gives, without building the rows or its index arrays
+            row0 = ((ii * n_f + jj) * TABLE_PHASES)[:, None]
+            return flat_t[row0 + k0] * wq + flat_t[row0 + k1] * wp
         val = ((1 - wa) * ((1 - wf) * corner(i0, j0) + wf * corner(i0, j0 + 1))
                + wa * ((1 - wf) * corner(i0 + 1, j0) + wf * corner(i0 + 1, j0 + 1)))
         outs.append(sign * val)

@@ -117,3 +117,40 @@ def test_public_table_is_what_histories_interpolate():
     assert not tab.angle_deg.flags.writeable
     with pytest.raises(ValueError, match="'stroke' or 'pitch'"):
         motor.DEFAULT_MOTOR.table("roll")
+
+
+def _interp_rows_reference(table, amp_deg, ff_hz, phase_cycles, field):
+    """The table interpolation written with take_along_axis over the corner rows (the old path)."""
+    from finsim.motor import TABLE_AMP_STEP_DEG, TABLE_FREQ_STEP_HZ, TABLE_PHASES
+
+    amps, freqs, t = table[0], table[1], table[field]
+    a = np.abs(amp_deg)
+    ia = np.clip((a - amps[0]) / TABLE_AMP_STEP_DEG, 0, len(amps) - 1 - 1e-9)
+    jf = np.clip((ff_hz - freqs[0]) / TABLE_FREQ_STEP_HZ, 0, len(freqs) - 1 - 1e-9)
+    i0, j0 = ia.astype(int), jf.astype(int)
+    wa, wf = (ia - i0)[:, None], (jf - j0)[:, None]
+    p = (np.asarray(phase_cycles) % 1.0) * TABLE_PHASES
+    k0 = p.astype(int) % TABLE_PHASES
+    k1 = (k0 + 1) % TABLE_PHASES
+    wp = p - np.floor(p)
+    sign = np.where(np.asarray(amp_deg) < 0, -1.0, 1.0)[:, None]
+
+    def corner(ii, jj):
+        rows = t[ii, jj]
+        return np.take_along_axis(rows, k0, 1) * (1 - wp) + np.take_along_axis(rows, k1, 1) * wp
+
+    return sign * ((1 - wa) * ((1 - wf) * corner(i0, j0) + wf * corner(i0, j0 + 1))
+                   + wa * ((1 - wf) * corner(i0 + 1, j0) + wf * corner(i0 + 1, j0 + 1)))
+
+
+def test_table_interpolation_gather_is_bit_identical_to_the_row_path():
+    from finsim import motor
+
+    rng = np.random.default_rng(5)
+    amp = rng.uniform(-40, 40, 200)
+    ff = rng.uniform(0.5, 2.0, 200)
+    phase = rng.uniform(-1.0, 3.0, (200, 61))
+    tab = motor._table(motor.DEFAULT_MOTOR.stroke, "stroke")
+    got = motor._interp(tab, amp, ff, phase)
+    for field, out in zip((2, 3, 4), got):
+        np.testing.assert_array_equal(out, _interp_rows_reference(tab, amp, ff, phase, field))
