@@ -17,13 +17,22 @@ import pytest
 REF = Path(__file__).parent / "data" / "map_reference.npz"
 
 
-@pytest.fixture(scope="module")
-def replay():
+def _kernel_built() -> bool:
+    from finsim.controllers.inverse import thrust_map
+
+    return thrust_map._map_starts is not None
+
+
+@pytest.fixture(scope="module", params=["default", "numpy"])
+def replay(request):
+    """The recorded requests replayed: by default (the warm-start kernel when built) and
+    with the numpy warm starts (``kernel=False``)."""
     from finsim.controllers.inverse import make_searcher
     from finsim.surrogate import resolve_forward_model
 
     ref = dict(np.load(REF))
-    s = make_searcher("map", resolve_forward_model("lstm", "--model"))
+    opts = {"kernel": False} if request.param == "numpy" else {}
+    s = make_searcher("map", resolve_forward_model("lstm", "--model"), **opts)
     out = [s.search(float(t), c, w, 1 - w) for t, c, w in zip(ref["target_n"], ref["current"], ref["w_t"])]
     return ref, out
 
@@ -86,3 +95,45 @@ def test_objective_answers_a_row_as_a_fresh_objective_would():
     assert obj.n_evals == len(z) - 1
     obj.terms(z[:1])
     assert obj.n_evals == len(z) and obj.n_calls == calls + 1
+
+
+def test_warm_start_kernel_chooses_what_the_numpy_passes_choose():
+    """The one-pass kernel and the numpy passes: the same starts, in the same order, on
+    requests from random current gaits (ties in L_k between grid points included) and
+    for all three weights."""
+    if not _kernel_built():
+        pytest.skip("the warm-start kernel finsim.controllers.inverse._map_starts is not built")
+    from finsim.controllers.inverse import make_searcher
+    from finsim.surrogate import resolve_forward_model
+
+    s = make_searcher("map", resolve_forward_model("lstm", "--model"))
+    assert s.kernel
+    rng = np.random.default_rng(8)
+    grid_points = s.map.z[rng.choice(len(s.map.z), 100)]  # current gaits on map points: many ties
+    currents = np.vstack([rng.uniform([0, -35, 0.6, -0.4], [45, 35, 1.9, 0.4], size=(100, 4)),
+                          grid_points * np.array([5.0, 5.0, 0.125, 0.025])])
+    currents[:, 1] = np.where(currents[:, 1] < 0, np.minimum(currents[:, 1], -1e-3), currents[:, 1])
+    from finsim import gait as gait_mod
+
+    currents = gait_mod.from_motor(gait_mod.project_motor(currents))
+    n_near = 0
+    for cur in currents:
+        for wt in (0.9, 0.95, 1.0):
+            obj = s.objective(float(rng.uniform(-1.2, 1.2)), cur, wt, 1 - wt)
+            z_k, t_k = s.warm_starts(obj)
+            z_n, t_n = s._warm_starts_numpy(obj)
+            np.testing.assert_array_equal(z_k, z_n)
+            np.testing.assert_array_equal(t_k, t_n)
+            n_near += len(z_k) > s.n_starts
+    assert n_near > 0  # the nearest thrust-matching start was exercised
+
+
+def test_kernel_option_without_the_kernel_is_a_named_error(monkeypatch):
+    from finsim.controllers.inverse import make_searcher, thrust_map
+    from finsim.surrogate import resolve_forward_model
+
+    monkeypatch.setattr(thrust_map, "_map_starts", None)
+    fm = resolve_forward_model("lstm", "--model")
+    with pytest.raises(ValueError, match="kernel=True needs"):
+        make_searcher("map", fm, kernel=True)
+    assert not make_searcher("map", fm).kernel

@@ -241,7 +241,12 @@ class Objective:
         self.flow_speed_m_s = float(flow_speed_m_s)
         self.power_scale_w = float(power_scale_w)
         self.max_evals = int(max_evals)
-        self.z_current = gait_mod.to_normalised(gait_mod.to_motor(self.current[None]))[0]
+        # to_normalised(to_motor(current)) written out (the gait is checked above): a
+        # reverse gait (-s, -p, f, -o) is the command (s, -p, f, o)
+        motor = self.current.copy()
+        if motor[0] < 0 or motor[1] < 0:
+            motor[0], motor[3] = -self.current[0], -self.current[3]
+        self.z_current = (motor + 0.0) / _STEPS
         self.reversal = reversal
         if (reversal == "free-turn" and self.target_n != 0.0
                 and np.sign(self.target_n) != gait_mod.motor_sign(self.z_current[None])[0]):
@@ -274,37 +279,46 @@ class Objective:
         return list(map(tuple, rounded.tolist()))
 
     def _fill(self, z: np.ndarray, keys: list[tuple] | None = None) -> None:
-        new_keys, new_rows = [], []
+        new_keys, new_idx = [], []
         seen = set()
         cache = self._cache
-        for row, k in zip(z, self.keys(z) if keys is None else keys):
+        for i, k in enumerate(self.keys(z) if keys is None else keys):
             if k not in cache and k not in seen:
                 seen.add(k)
                 new_keys.append(k)
-                new_rows.append(row)
-        if not new_rows:
+                new_idx.append(i)
+        if not new_idx:
             return
-        gaits, sign = motor_to_positive(gait_mod.from_normalised(np.asarray(new_rows)))
+        n_new = len(new_idx)
+        # motor_to_positive(from_normalised(rows)), written out: (s, |p|, f, o) and the sign of p
+        gaits = np.asarray(z, dtype=float)[new_idx] * _STEPS
+        sign = np.where(gaits[:, 1] < 0, -1.0, 1.0)
+        gaits[:, 1] = np.abs(gaits[:, 1])
         thrust = np.asarray(self.model.mean_thrust_n(gaits), dtype=float).reshape(-1)
         self.n_calls += 1
         if self.w_e > 0.0:
             power = np.asarray(self.model.mean_power_w(gaits), dtype=float).reshape(-1)
             self.n_calls += 1
         else:
-            power = np.full(len(new_rows), np.nan)
+            power = None
         for name, out in (("mean_thrust_n", thrust), ("mean_power_w", power)):
-            if out.shape[0] != len(new_rows):
+            if out is not None and out.shape[0] != n_new:
                 raise ValueError(
                     f"forward_model.{name} returned {out.shape[0]} values for "
-                    f"{len(new_rows)} gaits"
+                    f"{n_new} gaits"
                 )
-        for name, out in (("mean_thrust_n", thrust), ("mean_power_w", power if self.w_e > 0.0 else None)):
-            if out is not None and not np.all(np.isfinite(out)):
+        for name, out in (("mean_thrust_n", thrust), ("mean_power_w", power)):
+            if out is not None and not np.isfinite(out).all():
                 self._raise_non_finite(name, gaits, out)
-        self.n_evals += len(new_rows)
+        self.n_evals += n_new
         thrust = sign * thrust  # the paper's symmetry: T(s, -p, f, o) = -T(s, p, f, o)
-        for k, t, p in zip(new_keys, thrust, power):
-            self._cache[k] = (float(t), float(p))
+        if power is None:
+            nan = float("nan")
+            for k, t in zip(new_keys, thrust.tolist()):
+                cache[k] = (t, nan)
+        else:
+            for k, t, p in zip(new_keys, thrust.tolist(), power.tolist()):
+                cache[k] = (t, p)
 
     def _raise_non_finite(self, name: str, gaits: np.ndarray, out: np.ndarray) -> None:
         bad = np.flatnonzero(~np.isfinite(out))

@@ -81,7 +81,13 @@ from finsim import gait as gait_mod
 
 _MAP_CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 _BUILD_BATCH = 4096  # gaits per forward call while building the map
+try:  # the optional one-pass warm-start kernel (controllers/inverse/_map_starts.c)
+    from finsim.controllers.inverse import _map_starts
+except ImportError:  # not built (no C compiler at install): the numpy passes run instead
+    _map_starts = None
+
 _clip = _umath.clip  # the ufunc np.clip calls, without its Python wrapper (same values)
+_TOP = 64  # map points ranked for the separated starts
 _MAP_FORMAT = "finsim-map-1"  # part of the disk-cache key: change it when the stored values change
 
 
@@ -167,7 +173,8 @@ class ThrustMap:
 
     def interpolate(self, z) -> tuple[np.ndarray, np.ndarray]:
         """Multilinear interpolation at normalised points ``(k, 4)``: thrust ``(k,)``, grad ``(k, 4)``."""
-        z = np.atleast_2d(np.asarray(z, dtype=float))
+        if not (type(z) is np.ndarray and z.ndim == 2 and z.dtype == np.float64):
+            z = np.atleast_2d(np.asarray(z, dtype=float))
         u = (z - self._lo) / self._h
         i0 = _clip(np.floor(u).astype(int), 0, self._i_max)  # (k, 4) cell origins
         t = _clip(u - i0, 0.0, 1.0)  # (k, 4) position in the cell
@@ -257,9 +264,14 @@ class ThrustMapSearcher(Searcher):
     Options: ``map_spacing_steps`` (1.0), ``n_starts`` (3), ``n_nearest`` (1),
     ``thrust_tol_n`` (0.02 N, for the nearest thrust-matching starts), ``keep`` (2),
     ``max_iterations`` (3, forward calls per search), ``step_scales`` ((0.5, 1.5),
-    scaled Newton steps evaluated beside each refinement), ``tol_n`` (1e-4 N), plus the common options of
+    scaled Newton steps evaluated beside each refinement), ``tol_n`` (1e-4 N), ``kernel``
+    (None: the compiled one-pass warm-start kernel ``_map_starts`` when it is built; False:
+    the numpy passes; True: the kernel or ``ValueError``), plus the common options of
     :class:`~finsim.controllers.inverse.base.Searcher`. The map is built at construction
     (cached per forward model).
+
+    Raises:
+      ValueError: a bad option, or ``kernel=True`` without the compiled kernel.
     """
 
     name = "map"
@@ -268,7 +280,7 @@ class ThrustMapSearcher(Searcher):
     def __init__(self, forward_model, map_spacing_steps: float = 1.0, n_starts: int = 3,
                  n_nearest: int = 1, thrust_tol_n: float = 0.02, keep: int = 2,
                  max_iterations: int = 3, tol_n: float = 1e-4,
-                 step_scales: tuple = (0.5, 1.5), **common):
+                 step_scales: tuple = (0.5, 1.5), kernel: bool | None = None, **common):
         super().__init__(forward_model, **common)
         self.map_spacing_steps = check_positive("map_spacing_steps", map_spacing_steps)
         self.n_starts = check_positive("n_starts", n_starts, integer=True, allow_zero=True)
@@ -280,6 +292,19 @@ class ThrustMapSearcher(Searcher):
         self.step_scales = tuple(check_positive("step_scales", a) for a in step_scales)
         self.map = thrust_map(forward_model, self.map_spacing_steps)
         self._buffers = None  # warm_starts' work arrays over the map's points, made on first use
+        # the one-pass kernel when built (kernel=False: the numpy passes, for comparison)
+        self.kernel = _map_starts is not None if kernel is None else bool(kernel)
+        if self.kernel and _map_starts is None:
+            raise ValueError("kernel=True needs the compiled finsim.controllers.inverse._map_starts "
+                             "(built at install with a C compiler); it is not there")
+        m = len(self.map.thrust_n)
+        # the kernel's outputs: chosen indices, and the points within thrust_tol_n with their L_k
+        # (and two scratch arrays)
+        self._kernel_out = (np.empty(self.n_starts, dtype=np.int64), np.empty(m, dtype=np.int64), np.empty(m),
+                            np.empty(m), np.empty(m))
+        # what the kernel reads: C-contiguous float64 (the map's arrays are; no copy then)
+        self._kernel_map = tuple(np.ascontiguousarray(a, dtype=np.float64)
+                                 for a in (self.map.thrust_n, self.map.z, self.map.z_sq))
 
     def warm_starts(self, obj: Objective) -> tuple[np.ndarray, np.ndarray]:
         """Map starts ``(s, 4)`` and their thrust ``(s,)`` (N) for one request.
@@ -289,6 +314,30 @@ class ThrustMapSearcher(Searcher):
         than the arithmetic), so one searcher object must not search from two threads
         at once.
         """
+        mp = self.map
+        if self.kernel and not (obj.w_e > 0.0 and mp.power_w is not None):
+            zc = obj.z_current
+            out, near_idx, near_lk, work_a, work_lk = self._kernel_out
+            n, n_near, tie = _map_starts.choose(
+                *self._kernel_map, float(obj.target_n), float(zc[0]), float(zc[1]), float(zc[2]),
+                float(zc[3]), float(zc @ zc), obj.w_t, obj.w_k, _TOP, self.n_starts,
+                (2.0 * self.map_spacing_steps) ** 2, self.thrust_tol_n, out, near_idx, near_lk,
+                work_a, work_lk)
+            if not tie:  # (a tie among the ranked losses: numpy's order of it, below)
+                chosen = out[:n].tolist()
+                if self.n_nearest and n_near:
+                    # the numpy path's selection on the same values (its tie order too)
+                    lk_near = near_lk[:n_near]
+                    pos = np.argpartition(lk_near, min(self.n_nearest, n_near) - 1)[: self.n_nearest]
+                    for i in near_idx[:n_near][pos[np.argsort(lk_near[pos], kind="stable")]].tolist():
+                        if i not in chosen:
+                            chosen.append(i)
+                idx = np.asarray(chosen, dtype=int)
+                return mp.z[idx], mp.thrust_n[idx]
+        return self._warm_starts_numpy(obj)
+
+    def _warm_starts_numpy(self, obj: Objective) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`warm_starts` in numpy passes (the path without the kernel, and for ``w_e > 0``)."""
         mp = self.map
         buf = self._buffers
         if buf is None:
@@ -311,7 +360,7 @@ class ThrustMapSearcher(Searcher):
             approx = approx + obj.w_e * obj.efficiency_loss(mp.thrust_n, mp.power_w)
         min_sep2 = (2.0 * self.map_spacing_steps) ** 2
         # the best few dozen by the map's loss, in order (argpartition, not a full sort)
-        top = min(len(approx), 64)
+        top = min(len(approx), _TOP)
         cand = np.argpartition(approx, top - 1)[:top]
         cand = cand[np.argsort(approx[cand], kind="stable")]
         # at least 2 map spacings apart: ((a + b) + c) + d of the squared differences, the
@@ -357,7 +406,8 @@ class ThrustMapSearcher(Searcher):
         y = zc + r[:, None] * g
         py = project_z(y)
         held = np.abs(py - y) > 1e-9
-        part = held.any(axis=1) & ~held.all(axis=1) & ~flat
+        n_held = np.count_nonzero(held, axis=1)
+        part = (n_held > 0) & (n_held < 4) & ~flat  # some coordinates clipped, not all
         if part.any():  # one active-set pass: hold the clipped coordinates, re-solve on the rest
             gf = np.where(held[part], 0.0, g[part])
             gff = np.einsum("ij,ij->i", gf, gf)
@@ -368,7 +418,8 @@ class ThrustMapSearcher(Searcher):
             sub = py[part]
             sub[ok] = py2[ok]
             py[part] = sub
-        py[flat] = z[flat]
+        if flat.any():
+            py[flat] = z[flat]
         return py
 
     def _run(self, obj: Objective, rng: np.random.Generator):
