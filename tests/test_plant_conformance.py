@@ -116,3 +116,16 @@ def test_point_mass_vehicle_matches_the_mujoco_vehicle():
     assert veh.effective_mass_kg == pytest.approx(sp.effective_mass_kg, rel=1e-3)
     assert veh.drag_linear_n_s_m == pytest.approx(sp.drag_linear_n_s_m, rel=1e-3)
     assert veh.drag_quadratic_n_s2_m2 == pytest.approx(sp.drag_quadratic_n_s2_m2, rel=1e-3)
+
+
+def test_estimator_acceleration_is_the_drag_law_bit_for_bit():
+    """acceleration_m_s2 (scalar arithmetic) = (T - drag_n(v)) / m_eff (numpy's), same bits."""
+    import numpy as np
+
+    from finsim.plant.base import SurgeParameters
+
+    rng = np.random.default_rng(2)
+    for p in (SurgeParameters(), SurgeParameters(np.float64(5.3), 0.2, np.float64(0.9))):
+        for v, t in zip(np.concatenate([rng.normal(0, 0.5, 300), [0.0, -0.0]]), rng.normal(0, 1, 302)):
+            want = (float(t) - float(p.drag_n(float(v)))) / p.effective_mass_kg
+            assert p.acceleration_m_s2(float(t), float(v)) == want

@@ -85,8 +85,14 @@ class SurgeParameters:
         return self.drag_linear_n_s_m * v + self.drag_quadratic_n_s2_m2 * v * np.abs(v)
 
     def acceleration_m_s2(self, thrust_n: float, velocity_m_s: float) -> float:
-        """``(T - drag(v)) / m_eff``, m/s^2: the estimator's input model."""
-        return (thrust_n - float(self.drag_n(velocity_m_s))) / self.effective_mass_kg
+        """``(T - drag(v)) / m_eff``, m/s^2: the estimator's input model.
+
+        :meth:`drag_n`'s arithmetic on one float (the closed loop calls this for every
+        sensor sample; numpy's scalar operations cost more than the arithmetic).
+        """
+        v = float(velocity_m_s)
+        drag_n = self.drag_linear_n_s_m * v + self.drag_quadratic_n_s2_m2 * v * abs(v)
+        return (thrust_n - drag_n) / self.effective_mass_kg
 
     def terminal_speed_m_s(self, thrust_n: float) -> float:
         """Speed where ``c1 v + c2 v^2 = T`` for ``T >= 0`` (closed form), m/s."""
