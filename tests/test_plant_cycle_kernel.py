@@ -73,3 +73,26 @@ def test_warning_count_counts():
     env._d.warning[0].number = 2
     env._d.warning[3].number = 1
     assert env.physics.warning_count() == 3
+
+
+@pytest.mark.parametrize("model", ["surge", "free"])
+@pytest.mark.parametrize("plant", ["surrogate", "blade-element"])
+def test_plant_from_the_physics_template_steps_as_from_a_fresh_parse(plant, model, monkeypatch):
+    """load_physics copies one parsed template per scene: the same cycles as a new parse,
+    and a plant's changes (timestep, drag scale, stepping) never reach the template."""
+    rng = np.random.default_rng(12)
+    gaits = gait_mod.project_to_domain(rng.uniform(gait_mod.LOWER, gait_mod.UPPER, size=(6, 4)))
+    mv._PHYSICS_TEMPLATES.clear()
+    first = _run(plant, model, mv.cycle_kernel_available(), gaits)  # parses, then copies
+    second = _run(plant, model, mv.cycle_kernel_available(), gaits)  # copies the template
+    monkeypatch.setattr(mv, "load_physics", lambda path: mv.UUVPhysics.from_xml_path(str(path)))
+    fresh = _run(plant, model, mv.cycle_kernel_available(), gaits)
+    for other in (first, second):
+        for a, b in zip(fresh[0], other[0]):
+            np.testing.assert_array_equal(a.as_vector(), b.as_vector())
+            np.testing.assert_array_equal(a.sample_positions_m, b.sample_positions_m)
+            np.testing.assert_array_equal(a.fin_history_rad, b.fin_history_rad)
+        np.testing.assert_array_equal(fresh[1], other[1])
+        np.testing.assert_array_equal(fresh[2], other[2])
+    template = next(iter(mv._PHYSICS_TEMPLATES.values()))
+    assert template.data.time == 0.0

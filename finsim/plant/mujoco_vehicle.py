@@ -276,6 +276,24 @@ def _one_gait(gait) -> np.ndarray:
     return g
 
 
+_PHYSICS_TEMPLATES: dict[str, "UUVPhysics"] = {}  # scene file -> its compiled physics, never stepped
+
+
+def load_physics(path) -> "UUVPhysics":
+    """A fresh :class:`UUVPhysics` of the scene file ``path`` (model and data its own).
+
+    The scene is parsed and compiled once per process (~25 ms); later calls copy that
+    untouched template (``Physics.copy(share_model=False)``: ``mj_copyModel`` and
+    ``mj_copyData``, ~5 ms), which gives the same model and data as a new parse. Each
+    experiment run builds its plant, so the parse counted in every run's wall time.
+    """
+    key = str(Path(path).resolve())
+    template = _PHYSICS_TEMPLATES.get(key)
+    if template is None:
+        template = _PHYSICS_TEMPLATES[key] = UUVPhysics.from_xml_path(key)
+    return template.copy(share_model=False)
+
+
 class UUVEnv:
     """Flapping-fin UUV in MuJoCo; :meth:`step` takes one gait and runs one cycle.
 
@@ -311,7 +329,7 @@ class UUVEnv:
         self.rng = rng if rng is not None else np.random.default_rng(config.seed)
         self.sensor = PositionSensor(config.physics_dt_s, config.steps_per_sample,
                                      config.position_noise_m)
-        self.physics = UUVPhysics.from_xml_path(str(scene_path(config.model)))
+        self.physics = load_physics(scene_path(config.model))
         m = self.physics.model.ptr
         m.opt.timestep = config.physics_dt_s
         self._m, self._d = m, self.physics.data.ptr
