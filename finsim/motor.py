@@ -275,6 +275,8 @@ def _interp(table, amp_deg, ff_hz, phase_cycles, fields: tuple[int, ...] = (2, 3
 
     ``fields`` picks the tabulated quantities, indices into ``table`` (2 angle, 3 rate,
     4 acceleration); one output per field, each computed the same way whatever the others.
+    ``phase_cycles`` ``(n, m)``; with the optional kernel ``finsim._motor_table`` built,
+    the per-sample part runs in C (the same statements, bit-identical).
     """
     amps, freqs = table[0], table[1]
     a = np.abs(amp_deg)
@@ -282,11 +284,22 @@ def _interp(table, amp_deg, ff_hz, phase_cycles, fields: tuple[int, ...] = (2, 3
     jf = np.clip((ff_hz - freqs[0]) / TABLE_FREQ_STEP_HZ, 0, len(freqs) - 1 - 1e-9)
     i0, j0 = ia.astype(int), jf.astype(int)
     wa, wf = (ia - i0)[:, None], (jf - j0)[:, None]
+    sign = np.where(np.asarray(amp_deg) < 0, -1.0, 1.0)[:, None]
+    if _motor_table is not None and _use_kernel and np.ndim(phase_cycles) == 2:  # the same statements in C
+        ph = np.ascontiguousarray(phase_cycles, dtype=np.float64)
+        cell = (np.ascontiguousarray(i0, dtype=np.int64), np.ascontiguousarray(j0, dtype=np.int64),
+                np.ascontiguousarray(wa[:, 0]), np.ascontiguousarray(wf[:, 0]), np.ascontiguousarray(sign[:, 0]))
+        outs = []
+        for f in fields:
+            out = np.empty(ph.shape)
+            _motor_table.interp(np.ascontiguousarray(table[f], dtype=np.float64), len(freqs), TABLE_PHASES,
+                                *cell, ph, ph.shape[1], out)
+            outs.append(out)
+        return tuple(outs)
     p = (np.asarray(phase_cycles) % 1.0) * TABLE_PHASES
     k0 = p.astype(int) % TABLE_PHASES
     k1 = (k0 + 1) % TABLE_PHASES
     wp = p - np.floor(p)
-    sign = np.where(np.asarray(amp_deg) < 0, -1.0, 1.0)[:, None]
     wq = 1 - wp
     n_f = len(freqs)
     outs = []
@@ -303,5 +316,11 @@ def _interp(table, amp_deg, ff_hz, phase_cycles, fields: tuple[int, ...] = (2, 3
         outs.append(sign * val)
     return tuple(outs)
 
+
+try:  # the optional phase-interpolation kernel (finsim/_motor_table.c): same values, no temporaries
+    from finsim import _motor_table
+except ImportError:  # not built (no C compiler at install): the numpy statements run instead
+    _motor_table = None
+_use_kernel = True  # False: the numpy path (tests compare both)
 
 DEFAULT_MOTOR: Final = MotorModel()

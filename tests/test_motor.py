@@ -143,9 +143,15 @@ def _interp_rows_reference(table, amp_deg, ff_hz, phase_cycles, field):
                    + wa * ((1 - wf) * corner(i0 + 1, j0) + wf * corner(i0 + 1, j0 + 1)))
 
 
-def test_table_interpolation_gather_is_bit_identical_to_the_row_path():
+@pytest.mark.parametrize("kernel", [True, False])
+def test_table_interpolation_gather_is_bit_identical_to_the_row_path(kernel, monkeypatch):
+    """Both paths of _interp (the C kernel finsim._motor_table when built, and numpy's
+    flat gather) against the take_along_axis row path, over phases of several cycles."""
     from finsim import motor
 
+    if kernel and motor._motor_table is None:
+        pytest.skip("the motor-table kernel finsim._motor_table is not built")
+    monkeypatch.setattr(motor, "_use_kernel", kernel)
     rng = np.random.default_rng(5)
     amp = rng.uniform(-40, 40, 200)
     ff = rng.uniform(0.5, 2.0, 200)
