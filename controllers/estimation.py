@@ -35,6 +35,12 @@ import numpy as np
 from filterpy.kalman import KalmanFilter
 from finsim.checks import check_number_fields
 
+try:  # the optional per-cycle loop in C (controllers/_kalman.c): the same statements
+    from finsim.controllers import _kalman
+except ImportError:  # not built (no C compiler at install): the Python path runs instead
+    _kalman = None
+_KERNEL_AGREES: bool | None = None  # the kernel's F P F' checked against numpy's, on first use
+
 
 @dataclasses.dataclass(frozen=True)
 class KalmanConfig:
@@ -115,6 +121,7 @@ class PositionKalman:
         self._k = self._y = self._s = None
         self._synced = False
         self.time_s = 0.0
+        self.use_kernel = True  # False: the Python path of update_samples_with_thrust (tests compare)
         self._models: dict[float, tuple] = {}
         self.reset(0.0, 0.0)
 
@@ -245,6 +252,65 @@ class PositionKalman:
             self._update(zk)
             self.time_s = tk
 
+    def update_samples_with_thrust(self, times_s, positions_m, thrust_n: float, mass_kg: float,
+                                   drag_linear_n_s_m: float, drag_quadratic_n_s2_m2: float) -> None:
+        """:meth:`update_sample` for each sample, the input from the current velocity estimate.
+
+        Per sample, before its predict: ``accel = (T - (c1 v + c2 v |v|)) / m`` with ``v``
+        the filter's velocity (``SurgeParameters.acceleration_m_s2``'s arithmetic), the
+        closed loop's estimator input (applied thrust minus modelled drag). With the
+        optional kernel ``finsim.controllers._kalman`` the cycle runs in C, the same
+        statements (bit-identical, tests/test_estimation.py).
+
+        Args:
+          times_s: sample times, s, ``(k,)``, increasing from the filter time.
+          positions_m: readings, m, ``(k,)``.
+          thrust_n: applied thrust over the cycle, N; ``mass_kg`` effective mass, kg;
+            ``drag_linear_n_s_m`` (N s/m) and ``drag_quadratic_n_s2_m2`` (N s^2/m^2): ``c1``, ``c2``.
+
+        Raises:
+          ValueError: mismatched shapes, a non-finite input, or times going backwards.
+        """
+        t = np.ascontiguousarray(times_s, dtype=np.float64).reshape(-1)
+        z = np.ascontiguousarray(positions_m, dtype=np.float64).reshape(-1)
+        drive = (float(thrust_n), float(mass_kg), float(drag_linear_n_s_m), float(drag_quadratic_n_s2_m2))
+        if t.shape != z.shape:
+            raise ValueError(f"PositionKalman.update_samples_with_thrust: times_s {t.shape} and "
+                             f"positions_m {z.shape} must be 1-D of the same length")
+        if not (np.isfinite(t).all() and np.isfinite(z).all() and all(map(math.isfinite, drive))):
+            raise ValueError("PositionKalman.update_samples_with_thrust: times, readings, thrust and "
+                             "vehicle parameters must be finite")
+        if t.size and (t[0] < self.time_s - 1e-12 or np.any(t[1:] < t[:-1] - 1e-12)):
+            raise ValueError(f"PositionKalman.update_samples_with_thrust: sample times must increase "
+                             f"from the filter time {self.time_s:g} s; got {t[:3]}...")
+        thrust, mass, c1, c2 = drive
+        if t.size and self._kernel_usable():
+            state = np.array([*self._x, *self._P.ravel().tolist(), self.time_s])
+            gains = np.empty(4)
+            _kalman.cycle(state, t, z, t.size, self._r, self.config.accel_noise_psd_m2_s3,
+                          thrust, mass, c1, c2, gains)
+            self._x = (float(state[0]), float(state[1]))
+            self._P = state[2:6].reshape(2, 2).copy()
+            self.time_s = float(state[6])
+            self._k, self._y, self._s = (float(gains[0]), float(gains[1])), float(gains[2]), float(gains[3])
+            self._synced = False
+            return
+        for tk, zk in zip(t.tolist(), z.tolist()):
+            v = self._x[1]
+            accel = (thrust - (c1 * v + c2 * v * abs(v))) / mass
+            self._predict(tk - self.time_s, accel)
+            self._update(zk)
+            self.time_s = tk
+
+    def _kernel_usable(self) -> bool:
+        """The C loop is built, the filter has no fading memory, and its F P F' agrees with numpy's."""
+        global _KERNEL_AGREES
+        if _kalman is None or not self.use_kernel or self._kf._alpha_sq != 1.0:
+            return False
+        if _KERNEL_AGREES is None:
+            _KERNEL_AGREES = _kernel_agrees()
+        return _KERNEL_AGREES
+
     def predict_to(self, time_s: float, accel_m_s2: float = 0.0) -> None:
         """Advance the estimate (without a measurement) to ``time_s``."""
         self._predict(float(time_s) - self.time_s, accel_m_s2)
@@ -269,3 +335,26 @@ class PositionKalman:
     def covariance(self) -> np.ndarray:
         """Posterior covariance ``P (2, 2)`` (m^2, m^2/s, m^2/s^2)."""
         return np.array(self._P, dtype=float)
+
+
+def _kernel_agrees() -> bool:
+    """Whether the C loop gives numpy's bits on this machine (its F P F' follows OpenBLAS's
+    order of a 2 x 2 product; another BLAS may round differently): a few cycles of fixed
+    samples through both paths, compared bit for bit."""
+    rng = np.random.default_rng(20261216)
+    times = np.cumsum(rng.uniform(0.002, 0.05, 64))
+    readings = rng.normal(0.0, 0.3, 64)
+    out = []
+    for use in (True, False):
+        kf = PositionKalman(KalmanConfig(position_noise_m=0.03, accel_noise_psd_m2_s3=0.2))
+        kf.reset(0.1, 0.0, velocity_m_s=0.05)
+        kf.use_kernel = use
+        global _KERNEL_AGREES
+        saved, _KERNEL_AGREES = _KERNEL_AGREES, True  # the kernel itself, not this check again
+        try:
+            for i in range(0, 64, 16):
+                kf.update_samples_with_thrust(times[i:i + 16], readings[i:i + 16], 0.4, 7.7, 0.05, 1.767)
+        finally:
+            _KERNEL_AGREES = saved
+        out.append((kf._x, kf._P.tobytes(), kf._k, kf._y, kf._s))
+    return out[0] == out[1]

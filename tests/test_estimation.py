@@ -198,3 +198,71 @@ def test_scalar_filter_is_filterpys_filter_over_long_irregular_runs(psd, noise):
         np.testing.assert_array_equal(kf.kf.x, ref.x)
         np.testing.assert_array_equal(kf.kf.P, ref.P)
         np.testing.assert_array_equal(kf.gain, ref.K)
+
+
+@pytest.mark.parametrize("use_kernel", [True, False])
+def test_thrust_driven_cycles_are_the_per_sample_path_bit_for_bit(use_kernel):
+    """update_samples_with_thrust (the C loop when built, or its Python loop) against the
+    closed loop's former per-sample calls: accel from SurgeParameters.acceleration_m_s2 at
+    the current velocity, then update_sample; bit-identical, and filterpy's within 1e-12."""
+    from filterpy.kalman import KalmanFilter
+
+    from finsim.controllers import estimation
+    from finsim.controllers.estimation import KalmanConfig, PositionKalman, process_noise, transition
+    from finsim.plant.base import SurgeParameters
+
+    if use_kernel and (estimation._kalman is None or not estimation._kernel_agrees()):
+        pytest.skip("the Kalman kernel is not built, or its F P F' rounds unlike this numpy")
+    rng = np.random.default_rng(13)
+    cfg = KalmanConfig(position_noise_m=0.02, accel_noise_psd_m2_s3=0.05)
+    vehicle = SurgeParameters()
+    new, old = PositionKalman(cfg), PositionKalman(cfg)
+    new.use_kernel = use_kernel
+    ref = KalmanFilter(dim_x=2, dim_z=1, dim_u=1)
+    ref.H, ref.R = np.array([[1.0, 0.0]]), np.array([[cfg.position_noise_m ** 2]])
+    for kf in (new, old):
+        kf.reset(0.2, 0.0, velocity_m_s=-0.1)
+    ref.x, ref.P, t_ref = old.kf.x.copy(), old.kf.P.copy(), 0.0
+    t0 = 0.0
+    for _ in range(60):  # cycles: a predict_to at the cycle start, then its samples
+        t_cycle = t0 + float(rng.uniform(0.4, 1.2))
+        times = np.arange(t0 + 0.024 - (t0 % 0.024), t_cycle, 0.024)
+        readings = rng.normal(0.5, 0.3, times.size)
+        thrust = float(rng.normal(0.0, 0.8))
+        new.update_samples_with_thrust(times, readings, thrust, vehicle.effective_mass_kg,
+                                       vehicle.drag_linear_n_s_m, vehicle.drag_quadratic_n_s2_m2)
+        for ts, zs in zip(times, readings):
+            acc = vehicle.acceleration_m_s2(thrust, old.velocity_m_s)
+            old.update_sample(ts, zs, accel_m_s2=acc)
+            F, B = transition(float(ts) - t_ref)
+            ref.predict(u=np.array([[acc]]), B=B, F=F, Q=process_noise(float(ts) - t_ref, cfg.accel_noise_psd_m2_s3))
+            ref.update(np.array([[zs]]))
+            t_ref = float(ts)
+        assert (new.position_m, new.velocity_m_s, new.time_s) == (old.position_m, old.velocity_m_s, old.time_s)
+        np.testing.assert_array_equal(new.covariance, old.covariance)
+        np.testing.assert_array_equal(new.gain, old.gain)
+        np.testing.assert_allclose([new.position_m, new.velocity_m_s], ref.x[:, 0], rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(new.covariance, ref.P, rtol=1e-12, atol=1e-18)
+        t0 = t_cycle
+        for kf in (new, old):
+            kf.predict_to(t0)
+        F, B = transition(t0 - t_ref)
+        ref.predict(u=np.array([[0.0]]), B=B, F=F, Q=process_noise(t0 - t_ref, cfg.accel_noise_psd_m2_s3))
+        t_ref = t0
+
+
+def test_thrust_driven_update_checks_its_inputs():
+    from finsim.controllers.estimation import PositionKalman
+
+    kf = PositionKalman()
+    kf.reset(0.0, 1.0)
+    with pytest.raises(ValueError, match="finite"):
+        kf.update_samples_with_thrust([1.1], [float("nan")], 0.1, 7.7, 0.05, 1.7)
+    with pytest.raises(ValueError, match="finite"):
+        kf.update_samples_with_thrust([1.1], [0.0], float("inf"), 7.7, 0.05, 1.7)
+    with pytest.raises(ValueError, match="increase"):
+        kf.update_samples_with_thrust([0.5], [0.0], 0.1, 7.7, 0.05, 1.7)
+    with pytest.raises(ValueError, match="increase"):
+        kf.update_samples_with_thrust([1.2, 1.1], [0.0, 0.0], 0.1, 7.7, 0.05, 1.7)
+    with pytest.raises(ValueError, match="same length"):
+        kf.update_samples_with_thrust([1.2, 1.3], [0.0], 0.1, 7.7, 0.05, 1.7)

@@ -201,10 +201,15 @@ def iter_closed_loop(config: ClosedLoopConfig, searcher: str, w_t: float, forwar
         out = plant.step(new_gait)
         thrust_applied = out.thrust_applied_n
         row["thrust_applied_n"] = float(thrust_applied)
-        # Estimator: the cycle's samples, with the known thrust minus modelled drag as input.
-        for ts, zs in zip(out.sample_times_s, out.sample_positions_m):
-            acc = vehicle.acceleration_m_s2(thrust_applied, kf.velocity_m_s) if config.kalman_uses_thrust else 0.0
-            kf.update_sample(ts, zs, accel_m_s2=acc)
+        # Estimator: the cycle's samples, with the known thrust minus modelled drag as input
+        # (per sample from the current velocity estimate: vehicle.acceleration_m_s2's law).
+        if config.kalman_uses_thrust:
+            kf.update_samples_with_thrust(out.sample_times_s, out.sample_positions_m, thrust_applied,
+                                          vehicle.effective_mass_kg, vehicle.drag_linear_n_s_m,
+                                          vehicle.drag_quadratic_n_s2_m2)
+        else:
+            for ts, zs in zip(out.sample_times_s, out.sample_positions_m):
+                kf.update_sample(ts, zs, accel_m_s2=0.0)
         dt_prev = out.time_s - t_now
         gait = new_gait
         stats["physics_steps"] += out.n_physics_steps
