@@ -137,3 +137,33 @@ def test_kernel_option_without_the_kernel_is_a_named_error(monkeypatch):
     with pytest.raises(ValueError, match="kernel=True needs"):
         make_searcher("map", fm, kernel=True)
     assert not make_searcher("map", fm).kernel
+
+
+def test_refinement_kernels_are_the_numpy_statements_bit_for_bit():
+    """The kernel's interpolation and Newton steps against the numpy paths: random points
+    inside and outside the box, clipped, partly clipped and flat steps, both thrust signs."""
+    if not _kernel_built():
+        pytest.skip("the warm-start kernel finsim.controllers.inverse._map_starts is not built")
+    from finsim import gait as gait_mod
+    from finsim.controllers.inverse import make_searcher
+    from finsim.controllers.inverse.loss import project_z
+    from finsim.surrogate import resolve_forward_model
+
+    s = make_searcher("map", resolve_forward_model("lstm", "--model"))
+    rng = np.random.default_rng(9)
+    z = np.vstack([project_z(rng.uniform(-2, 14, size=(400, 4))), s.map.z[rng.choice(len(s.map.z), 100)]])
+    t_k, g_k = s.map.interpolate_kernel(z)
+    t_n, g_n = s.map.interpolate(z)
+    np.testing.assert_array_equal(t_k, t_n)
+    np.testing.assert_array_equal(g_k, g_n)
+    g = g_n * rng.uniform(0.2, 5.0, size=(len(z), 1))
+    g[::7] = 0.0  # flat: the step stays put
+    g[::11, 1:] = 0.0
+    motor = rng.uniform(gait_mod.MOTOR_LOWER, gait_mod.MOTOR_UPPER, size=(20, 4))
+    currents = gait_mod.from_motor(gait_mod.project_motor(motor))
+    for i, cur in enumerate(currents):
+        obj = s.objective(float(rng.uniform(-1.3, 1.3)), cur, 0.95, 0.05)
+        rows = slice(25 * i, 25 * i + 25)
+        thrust = t_n[rows] + rng.normal(0, 0.3, 25)
+        np.testing.assert_array_equal(s.newton_steps(obj, z[rows], thrust, g[rows]),
+                                      s._newton_steps_numpy(obj, z[rows], thrust, g[rows]))

@@ -163,8 +163,165 @@ done:
   return ret;
 }
 
+/* ------------------------------------------------------------------------------------
+ * The refinement's numpy statements per point, in the same float64 order (the sums of
+ * numpy's einsum over 4 terms are (p0 + p2) + (p1 + p3), its contraction over the 16
+ * cell corners runs in corner order from 0, np.prod over 4 factors in order; checked on
+ * random inputs by tests/test_inverse_map_parity.py).
+ */
+
+static inline double dot4(const double *a, const double *b) {
+  return (a[0] * b[0] + a[2] * b[2]) + (a[1] * b[1] + a[3] * b[3]);
+}
+
+static inline double clipd(double x, double lo, double hi) {  /* numpy's clip: x kept unless outside */
+  return x < lo ? lo : (x > hi ? hi : x);
+}
+
+/* project_z of one point: to motor units, the bounds, the attainability lines, back. */
+static int project4(const double *y, const double *lower, const double *upper, const double *steps,
+                    const double *lines, double *out) {
+  double g[4];
+  for (int a = 0; a < 4; a++) g[a] = clipd(y[a] * steps[a], lower[a], upper[a]);
+  double ff = g[2];
+  double s_max = lines[0] - lines[1] * ff;
+  g[0] = g[0] < s_max ? g[0] : s_max;
+  double p_max = lines[2] - lines[3] * ff;
+  g[1] = clipd(g[1], -p_max, p_max);
+  int finite = 1;
+  for (int a = 0; a < 4; a++) {
+    if (!isfinite(g[a])) finite = 0;
+    out[a] = g[a] / steps[a];
+  }
+  return finite;
+}
+
+/* interpolate(values (N, 5), lo, h, i_max, strides, offsets (16,), corner (16, 4) uint8,
+ *             z (k, 4), k, thrust (k,), grad (k, 4)) */
+static PyObject *interpolate(PyObject *self, PyObject *args) {
+  Py_buffer vb, lb, hb, mb, sb, ob, cb, zb, tb, gb;
+  Py_ssize_t k;
+  if (!PyArg_ParseTuple(args, "y*y*y*y*y*y*y*y*nw*w*", &vb, &lb, &hb, &mb, &sb, &ob, &cb, &zb, &k, &tb, &gb))
+    return NULL;
+  PyObject *ret = NULL;
+  Py_ssize_t n_nodes = vb.len / (Py_ssize_t)(5 * sizeof(double));
+  if (lb.len < 32 || hb.len < 32 || mb.len < 32 || sb.len < 32 || ob.len < 16 * 8 || cb.len < 64 || k < 0 ||
+      zb.len < k * 32 || tb.len < k * 8 || gb.len < k * 32) {
+    PyErr_SetString(PyExc_ValueError, "interpolate: bad buffer sizes");
+    goto done;
+  }
+  {
+    const double *vals = (const double *)vb.buf, *lo = (const double *)lb.buf, *h = (const double *)hb.buf;
+    const int64_t *imax = (const int64_t *)mb.buf, *stride = (const int64_t *)sb.buf, *off = (const int64_t *)ob.buf;
+    const unsigned char *corner = (const unsigned char *)cb.buf;
+    const double *z = (const double *)zb.buf;
+    double *tout = (double *)tb.buf, *gout = (double *)gb.buf;
+    for (Py_ssize_t r = 0; r < k; r++) {
+      double t[4], tm[4];
+      int64_t base = 0;
+      for (int a = 0; a < 4; a++) {
+        double u = (z[4 * r + a] - lo[a]) / h[a];
+        int64_t i0 = (int64_t)floor(u);
+        i0 = i0 < 0 ? 0 : (i0 > imax[a] ? imax[a] : i0);
+        t[a] = clipd(u - (double)i0, 0.0, 1.0);
+        tm[a] = 1.0 - t[a];
+        base += i0 * stride[a];
+      }
+      double acc[5] = {0.0, 0.0, 0.0, 0.0, 0.0};
+      for (int c = 0; c < 16; c++) {
+        const unsigned char *cc = corner + 4 * c;
+        double w = cc[0] ? t[0] : tm[0];
+        w = w * (cc[1] ? t[1] : tm[1]);
+        w = w * (cc[2] ? t[2] : tm[2]);
+        w = w * (cc[3] ? t[3] : tm[3]);
+        int64_t node = base + off[c];
+        if (node < 0 || node >= n_nodes) {
+          PyErr_SetString(PyExc_ValueError, "interpolate: node out of range");
+          goto done;
+        }
+        const double *v = vals + 5 * node;
+        for (int j = 0; j < 5; j++) acc[j] = acc[j] + w * v[j];
+      }
+      tout[r] = acc[0];
+      for (int j = 0; j < 4; j++) gout[4 * r + j] = acc[1 + j];
+    }
+    Py_INCREF(Py_None);
+    ret = Py_None;
+  }
+done:
+  PyBuffer_Release(&vb); PyBuffer_Release(&lb); PyBuffer_Release(&hb); PyBuffer_Release(&mb);
+  PyBuffer_Release(&sb); PyBuffer_Release(&ob); PyBuffer_Release(&cb); PyBuffer_Release(&zb);
+  PyBuffer_Release(&tb); PyBuffer_Release(&gb);
+  return ret;
+}
+
+/* newton(z (k, 4), thrust (k,), grad (k, 4), zc (4,), target, lower (4,), upper (4,),
+ *        steps (4,), lines (4,): stroke intercept, slope, pitch intercept, slope; k, out (k, 4))
+ * -> True, or False when a projected point is not finite (the caller's numpy path raises). */
+static PyObject *newton(PyObject *self, PyObject *args) {
+  Py_buffer zb, tb, gb, cb, lb, ub, sb, nb, ob;
+  double target;
+  Py_ssize_t k;
+  if (!PyArg_ParseTuple(args, "y*y*y*y*dy*y*y*y*nw*", &zb, &tb, &gb, &cb, &target, &lb, &ub, &sb, &nb, &k, &ob))
+    return NULL;
+  PyObject *ret = NULL;
+  if (k < 0 || zb.len < k * 32 || tb.len < k * 8 || gb.len < k * 32 || cb.len < 32 || lb.len < 32 ||
+      ub.len < 32 || sb.len < 32 || nb.len < 32 || ob.len < k * 32) {
+    PyErr_SetString(PyExc_ValueError, "newton: bad buffer sizes");
+    goto done;
+  }
+  {
+    const double *z = (const double *)zb.buf, *tt = (const double *)tb.buf, *g = (const double *)gb.buf;
+    const double *zc = (const double *)cb.buf, *lower = (const double *)lb.buf, *upper = (const double *)ub.buf;
+    const double *steps = (const double *)sb.buf, *lines = (const double *)nb.buf;
+    double *out = (double *)ob.buf;
+    int finite = 1;
+    for (Py_ssize_t r = 0; r < k; r++) {
+      const double *zr = z + 4 * r, *gr = g + 4 * r;
+      double *py = out + 4 * r;
+      double gg = dot4(gr, gr);
+      int flat = gg <= 1e-18;
+      double d[4], y[4];
+      for (int a = 0; a < 4; a++) d[a] = zc[a] - zr[a];
+      double rr = ((target - tt[r]) - dot4(gr, d)) / (flat ? 1.0 : gg);
+      for (int a = 0; a < 4; a++) y[a] = zc[a] + rr * gr[a];
+      if (!project4(y, lower, upper, steps, lines, py)) finite = 0;
+      int held[4], n_held = 0;
+      for (int a = 0; a < 4; a++) {
+        held[a] = fabs(py[a] - y[a]) > 1e-9;
+        n_held += held[a];
+      }
+      if (n_held > 0 && n_held < 4 && !flat) {  /* hold the clipped coordinates, re-solve */
+        double gf[4], base[4], e[4], q[4], py2[4];
+        for (int a = 0; a < 4; a++) {
+          gf[a] = held[a] ? 0.0 : gr[a];
+          base[a] = held[a] ? py[a] : zc[a];
+          e[a] = base[a] - zr[a];
+        }
+        double gff = dot4(gf, gf);
+        int ok = gff > 1e-18;
+        double r2 = ((target - tt[r]) - dot4(gr, e)) / (ok ? gff : 1.0);
+        for (int a = 0; a < 4; a++) q[a] = base[a] + r2 * gf[a];
+        if (!project4(q, lower, upper, steps, lines, py2)) finite = 0;
+        if (ok)
+          for (int a = 0; a < 4; a++) py[a] = py2[a];
+      }
+      if (flat)
+        for (int a = 0; a < 4; a++) py[a] = zr[a];
+    }
+    ret = PyBool_FromLong(finite);
+  }
+done:
+  PyBuffer_Release(&zb); PyBuffer_Release(&tb); PyBuffer_Release(&gb); PyBuffer_Release(&cb);
+  PyBuffer_Release(&lb); PyBuffer_Release(&ub); PyBuffer_Release(&sb); PyBuffer_Release(&nb);
+  PyBuffer_Release(&ob);
+  return ret;
+}
+
 static PyMethodDef methods[] = {
     {"choose", choose, METH_VARARGS, "The map searcher's warm-start indices in one pass (see the file's header)."},
+    {"interpolate", interpolate, METH_VARARGS, "ThrustMap.interpolate's statements per point."},
+    {"newton", newton, METH_VARARGS, "ThrustMapSearcher.newton_steps' statements per point."},
     {NULL, NULL, 0, NULL}};
 
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_map_starts",

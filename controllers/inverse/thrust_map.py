@@ -170,6 +170,14 @@ class ThrustMap:
         self._corner_offsets = bits @ self._strides  # (16,) flat offset of each corner from the cell's origin
         self._i_max = self._n - 2  # (4,) last cell origin along each axis
         self.z_sq = np.einsum("ij,ij->i", self.z, self.z)  # (m,) |z|^2, for the starts' L_k
+        # what interpolate_kernel passes to the C kernel (contiguous float64 / int64)
+        self._kernel_grid = (np.ascontiguousarray(self._values, dtype=np.float64),
+                             np.ascontiguousarray(self._lo, dtype=np.float64),
+                             np.ascontiguousarray(self._h, dtype=np.float64),
+                             np.ascontiguousarray(self._i_max, dtype=np.int64),
+                             np.ascontiguousarray(self._strides, dtype=np.int64),
+                             np.ascontiguousarray(self._corner_offsets, dtype=np.int64),
+                             np.ascontiguousarray(self._corner, dtype=np.uint8))
 
     def interpolate(self, z) -> tuple[np.ndarray, np.ndarray]:
         """Multilinear interpolation at normalised points ``(k, 4)``: thrust ``(k,)``, grad ``(k, 4)``."""
@@ -183,6 +191,14 @@ class ThrustMap:
         w = np.where(self._corner, tc, 1.0 - tc).prod(axis=2)  # (k, 16) corner weights
         v = np.einsum("kc,kcj->kj", w, self._values[flat])  # (k, 5)
         return v[:, 0], v[:, 1:]
+
+    def interpolate_kernel(self, z) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`interpolate` by the compiled kernel (the same statements, bit-identical); needs it built."""
+        z = np.ascontiguousarray(np.atleast_2d(z), dtype=np.float64)
+        k = z.shape[0]
+        thrust, grad = np.empty(k), np.empty((k, 4))
+        _map_starts.interpolate(*self._kernel_grid, z, k, thrust, grad)
+        return thrust, grad
 
 
 def cache_dir() -> Path | None:
@@ -305,6 +321,11 @@ class ThrustMapSearcher(Searcher):
         # what the kernel reads: C-contiguous float64 (the map's arrays are; no copy then)
         self._kernel_map = tuple(np.ascontiguousarray(a, dtype=np.float64)
                                  for a in (self.map.thrust_n, self.map.z, self.map.z_sq))
+        # the domain as the kernel's projection takes it: motor bounds, step sizes, the two lines
+        self._kernel_domain = (np.ascontiguousarray(gait_mod.MOTOR_LOWER, dtype=np.float64),
+                               np.ascontiguousarray(gait_mod.MOTOR_UPPER, dtype=np.float64),
+                               np.ascontiguousarray(gait_mod.STEP_SIZES, dtype=np.float64),
+                               np.array([*gait_mod.STROKE_LINE_DEG, *gait_mod.PITCH_LINE_DEG], dtype=np.float64))
 
     def warm_starts(self, obj: Objective) -> tuple[np.ndarray, np.ndarray]:
         """Map starts ``(s, 4)`` and their thrust ``(s,)`` (N) for one request.
@@ -391,11 +412,30 @@ class ThrustMapSearcher(Searcher):
         idx = np.asarray(chosen, dtype=int)
         return mp.z[idx], mp.thrust_n[idx]
 
+    def _interpolate(self, z) -> tuple[np.ndarray, np.ndarray]:
+        """The map's interpolation ``(k,)``, ``(k, 4)`` at ``z`` ``(k, 4)``: by the kernel when it is used."""
+        return self.map.interpolate_kernel(z) if self.kernel else self.map.interpolate(z)
+
     def newton_steps(self, obj: Objective, z, thrust_n, grad) -> np.ndarray:
         """Points of the linearised level sets nearest the current gait, projected, ``(k, 4)``.
 
-        One per start: ``z``, ``grad`` ``(k, 4)``, thrust ``(k,)`` N.
+        One per start: ``z``, ``grad`` ``(k, 4)``, thrust ``(k,)`` N. With the kernel, the
+        same statements in C (bit-identical); a non-finite point takes the numpy path,
+        which raises naming it.
         """
+        if self.kernel:
+            z = np.ascontiguousarray(z, dtype=np.float64)
+            k = z.shape[0]
+            out = np.empty((k, 4))
+            if _map_starts.newton(z, np.ascontiguousarray(thrust_n, dtype=np.float64),
+                                  np.ascontiguousarray(grad, dtype=np.float64),
+                                  np.ascontiguousarray(obj.z_current, dtype=np.float64), float(obj.target_n),
+                                  *self._kernel_domain, k, out):
+                return out
+        return self._newton_steps_numpy(obj, z, thrust_n, grad)
+
+    def _newton_steps_numpy(self, obj: Objective, z, thrust_n, grad) -> np.ndarray:
+        """:meth:`newton_steps` in numpy (the path without the kernel)."""
         zc = obj.z_current
         z = np.asarray(z, dtype=float)
         g = np.asarray(grad, dtype=float)
@@ -434,7 +474,7 @@ class ThrustMapSearcher(Searcher):
         starts = np.vstack([own, z_map])
         # one interpolation for all starts (row by row the same arithmetic as one per
         # group); the map points keep their own thrust, the others the interpolated one
-        t_est, grads = mp.interpolate(starts)
+        t_est, grads = self._interpolate(starts)
         thrust_est = np.concatenate([t_est[:n_own], t_map])
         # Call 1: the start (and its flip) and the first Newton step of every start.
         steps = self.newton_steps(obj, starts, thrust_est, grads)
@@ -456,7 +496,7 @@ class ThrustMapSearcher(Searcher):
             if not live.any():
                 break
             prev_z, prev_t, cur_z, cur_t = prev_z[live], prev_t[live], cur_z[live], cur_t[live]
-            _, g = mp.interpolate(cur_z)
+            _, g = self._interpolate(cur_z)
             s = cur_z - prev_z
             ss = np.einsum("ij,ij->i", s, s)
             sec = ss > 1e-18  # secant correction: g . s = T(z1) - T(z0)
