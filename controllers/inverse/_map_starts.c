@@ -1,22 +1,28 @@
-/* The map searcher's warm starts in one pass over the thrust map (optional C extension).
+/* The map searcher's compiled kernels (optional C extension).
  *
  * Step of the data flow: thrust request -> **inverse model** (controllers/inverse/thrust_map.py,
- * ThrustMapSearcher.warm_starts). The numpy path makes about 15 passes over the map's m
- * points (~20 000) per request, each through memory; this kernel makes one, with the same
- * formulas in float64 (compiled without fast-math or FP contraction):
+ * ThrustMapSearcher). The numpy path makes about 15 passes over the map's m points (~20 000)
+ * per request for the warm starts, each through memory, and some 30 small numpy calls per
+ * refinement step; these kernels do the same with the same formulas in float64 (compiled
+ * without fast-math or FP contraction).
+ *
+ * choose: the warm starts. With
  *
  *   L_t[i] = |target - T[i]|
  *   L_k[i] = sqrt(max((|z_i|^2 - 2 (z_i . z_c)) + |z_c|^2, 0))
  *   z_i . z_c = (z0 c0 + z2 c2) + (z1 c1 + z3 c3)
  *   a[i]   = w_t L_t[i] + w_k L_k[i]
  *
- * then the n_top smallest a[i] in ascending order (ties: lower index first) and the greedy
+ * the n_top smallest a[i] in ascending order (ties: lower index first) and the greedy
  * choice of up to n_starts of them at least sqrt(min_sep2) apart (squared distance
  * ((d0^2 + d1^2) + d2^2) + d3^2); and the points with L_t <= tol (ascending index) with
  * their L_k, from which the caller picks the nearest with numpy's own argpartition (on
  * the grid, points at equal distance from the current gait are common, and numpy breaks
  * such ties its own way). A tie among the n_top + 1 smallest a[i] is reported, and the
  * caller then takes the numpy path (numpy's argpartition orders ties its own way too).
+ * The map comes sorted by thrust, so the points are visited in ascending L_t from the
+ * target's place and the visit stops where w_t L_t alone exceeds the ranked losses: the
+ * result is that of a pass over all points, for a fraction of the reads.
  *
  * The dot product's order is the one OpenBLAS's matrix-vector kernel gives numpy's
  * ``z @ z_c`` for 4 columns (the two halves of a 4-vector added pairwise; equal bits on
@@ -26,11 +32,12 @@
  * Another BLAS may round z @ z_c otherwise; then the two paths can order such ties
  * differently (the chosen points are the map's own values either way).
  *
- * choose(T, Z, zsq, target, zc0..zc3, czc, w_t, w_k, n_top, n_starts, min_sep2, tol,
- *        out, near_idx, near_lk, work_a, work_lk) -> (n_out, n_near, tie)
- *   T (m,), zsq (m,) and Z (m, 4) float64 C-contiguous; out int64 (>= n_starts);
- *   near_idx int64 (m,) and near_lk float64 (m,): the points with L_t <= tol and their L_k;
- *   work_a, work_lk float64 (m,): scratch (the losses and L_k of all points).
+ * choose(T, Z, zsq, orig, target, zc0..zc3, czc, w_t, w_k, n_top, n_starts, min_sep2, tol,
+ *        out, near_idx, near_lk) -> (n_out, n_near, tie)
+ *   T (m,) ascending, zsq (m,) and Z (m, 4) in the same order, float64 C-contiguous; orig
+ *   int64 (m,): each point's map index; out int64 (>= n_starts): map indices; near_idx
+ *   int64 (2 m,) scratch, on return its first n_near entries the map indices of the points
+ *   with L_t <= tol, ascending, near_lk float64 (m,) their L_k.
  * Compiled with -fno-math-errno so that sqrt vectorises (no effect on its values).
  */
 #define PY_SSIZE_T_CLEAN
@@ -40,114 +47,140 @@
 
 #define MAX_TOP 256
 
-/* A max-heap of (value, index) pairs, ordered lexicographically, holding the cap smallest
- * pairs seen; indices arrive in increasing order, so among equal values the lower index
- * stays (the larger pair is evicted first). */
+/* (value, index) pairs ordered lexicographically: the ranked losses' order (ties: the
+ * lower index first). The ranked list is a max-heap of the cap smallest pairs seen. */
 static inline int pair_gt(double va, int64_t ia, double vb, int64_t ib) {
   return va > vb || (va == vb && ia > ib);
 }
 
-static void sift_down(double *v, int64_t *ix, int n, int k) {
-  for (;;) {
-    int l = 2 * k + 1, r = l + 1, big = k;
-    if (l < n && pair_gt(v[l], ix[l], v[big], ix[big])) big = l;
-    if (r < n && pair_gt(v[r], ix[r], v[big], ix[big])) big = r;
-    if (big == k) return;
-    double tv = v[k]; v[k] = v[big]; v[big] = tv;
-    int64_t ti = ix[k]; ix[k] = ix[big]; ix[big] = ti;
-    k = big;
-  }
-}
-
-static void heap_push(double *v, int64_t *ix, int *n, int cap, double val, int64_t i) {
-  if (*n == cap) {  /* replace the largest (the root) */
-    v[0] = val;
-    ix[0] = i;
-    sift_down(v, ix, *n, 0);
-    return;
-  }
-  int k = (*n)++;
-  v[k] = val;
-  ix[k] = i;
-  while (k > 0) {
-    int p = (k - 1) / 2;
-    if (!pair_gt(v[k], ix[k], v[p], ix[p])) break;
-    double tv = v[k]; v[k] = v[p]; v[p] = tv;
-    int64_t ti = ix[k]; ix[k] = ix[p]; ix[p] = ti;
-    k = p;
-  }
-}
-
-/* In place: the heap's pairs in ascending order. */
-static void heap_sort(double *v, int64_t *ix, int n) {
-  for (int end = n - 1; end > 0; end--) {
-    double tv = v[0]; v[0] = v[end]; v[end] = tv;
-    int64_t ti = ix[0]; ix[0] = ix[end]; ix[end] = ti;
-    sift_down(v, ix, end, 0);
-  }
+static int cmp_pair_index(const void *a, const void *b) {
+  int64_t ia = *(const int64_t *)a, ib = *(const int64_t *)b;
+  return (ia > ib) - (ia < ib);
 }
 
 static PyObject *choose(PyObject *self, PyObject *args) {
-  Py_buffer tb, zb, sb, ob, nib, nlb, ab, kb;
+  Py_buffer tb, zb, sb, xb, ob, nib, nlb;
   double target, c0, c1, c2, c3, czc, w_t, w_k, min_sep2, tol;
   int n_top, n_starts;
-  if (!PyArg_ParseTuple(args, "y*y*y*ddddddddiiddw*w*w*w*w*", &tb, &zb, &sb, &target, &c0, &c1, &c2,
-                        &c3, &czc, &w_t, &w_k, &n_top, &n_starts, &min_sep2, &tol, &ob, &nib, &nlb, &ab, &kb))
+  if (!PyArg_ParseTuple(args, "y*y*y*y*ddddddddiiddw*w*w*", &tb, &zb, &sb, &xb, &target, &c0, &c1, &c2,
+                        &c3, &czc, &w_t, &w_k, &n_top, &n_starts, &min_sep2, &tol, &ob, &nib, &nlb))
     return NULL;
   PyObject *ret = NULL;
   Py_ssize_t m = tb.len / (Py_ssize_t)sizeof(double);
   if (zb.len < m * 4 * (Py_ssize_t)sizeof(double) || sb.len < m * (Py_ssize_t)sizeof(double) ||
-      n_top < 0 || n_top >= MAX_TOP || n_starts < 0 ||
+      xb.len < m * (Py_ssize_t)sizeof(int64_t) || n_top < 0 || n_top >= MAX_TOP || n_starts < 0 ||
       ob.len < (Py_ssize_t)n_starts * (Py_ssize_t)sizeof(int64_t) ||
-      nib.len < m * (Py_ssize_t)sizeof(int64_t) || nlb.len < m * (Py_ssize_t)sizeof(double) ||
-      ab.len < m * (Py_ssize_t)sizeof(double) || kb.len < m * (Py_ssize_t)sizeof(double)) {
+      nib.len < 2 * m * (Py_ssize_t)sizeof(int64_t) || nlb.len < m * (Py_ssize_t)sizeof(double)) {
     PyErr_SetString(PyExc_ValueError, "choose: bad buffer sizes or counts");
     goto done;
   }
   {
+    /* T ascending (the map sorted by thrust), Z and zsq in that order, orig[j] the map
+     * index of sorted point j. */
     const double *T = (const double *)tb.buf, *Z = (const double *)zb.buf, *zsq = (const double *)sb.buf;
-    int64_t *out = (int64_t *)ob.buf, *near_i = (int64_t *)nib.buf;
-    double *near_lk = (double *)nlb.buf, *a_all = (double *)ab.buf, *lk_all = (double *)kb.buf;
+    const int64_t *orig = (const int64_t *)xb.buf;
+    int64_t *out = (int64_t *)ob.buf, *near_pairs = (int64_t *)nib.buf;  /* (orig index, sorted pos) */
+    double *near_lk = (double *)nlb.buf;
     double top_v[MAX_TOP];
-    int64_t top_i[MAX_TOP];
+    int64_t top_i[MAX_TOP], top_j[MAX_TOP];
     int n_t = 0;
     Py_ssize_t n_near = 0;
     if (n_top > m) n_top = (int)m;
     int cap = n_top < m ? n_top + 1 : n_top;  /* one more: a tie at the boundary is seen */
-    /* Pass 1, branch-free (vectorised): L_k and the loss of every point. */
-    for (Py_ssize_t i = 0; i < m; i++) {
-      const double *z = Z + 4 * i;
-      double dot = (z[0] * c0 + z[2] * c2) + (z[1] * c1 + z[3] * c3);
-      double d2 = (zsq[i] - 2.0 * dot) + czc;
-      double lk = sqrt(d2 > 0.0 ? d2 : 0.0);
-      lk_all[i] = lk;
-      a_all[i] = w_t * fabs(target - T[i]) + w_k * lk;
+    /* Visit the points in ascending L_t, outwards from the target's place in T: a = w_t L_t
+     * + w_k L_k >= w_t L_t (a non-negative addend never rounds below), so once the next
+     * point's w_t L_t exceeds the heap's largest loss and its L_t exceeds tol, no later
+     * point can enter either list. */
+    Py_ssize_t lo = 0, hi = m;
+    while (lo < hi) {
+      Py_ssize_t mid = lo + (hi - lo) / 2;
+      if (T[mid] < target) lo = mid + 1; else hi = mid;
     }
-    /* Pass 2: the smallest losses (the heap's root rejects nearly all points, a branch
-     * that predicts well) and the points within tol in thrust (few). */
-    for (Py_ssize_t i = 0; i < m; i++) {
-      double a = a_all[i];
-      if (cap && (n_t < cap || pair_gt(top_v[0], top_i[0], a, i))) heap_push(top_v, top_i, &n_t, cap, a, i);
-      if (fabs(target - T[i]) <= tol) {
-        near_i[n_near] = i;
-        near_lk[n_near++] = lk_all[i];
+    Py_ssize_t left = lo - 1, right = lo;
+    while (left >= 0 || right < m) {
+      Py_ssize_t j;
+      double lt_l = left >= 0 ? fabs(target - T[left]) : INFINITY;
+      double lt_r = right < m ? fabs(target - T[right]) : INFINITY;
+      if (lt_l <= lt_r) j = left--; else j = right++;
+      double lt = lt_l <= lt_r ? lt_l : lt_r;
+      double wl = w_t * lt;
+      if (lt > tol && (cap == 0 || (n_t == cap && wl > top_v[0]))) break;
+      const double *z = Z + 4 * j;
+      double dot = (z[0] * c0 + z[2] * c2) + (z[1] * c1 + z[3] * c3);
+      double d2 = (zsq[j] - 2.0 * dot) + czc;
+      double lk = sqrt(d2 > 0.0 ? d2 : 0.0);
+      double a = wl + w_k * lk;
+      int64_t i = orig[j];
+      if (cap && (n_t < cap || pair_gt(top_v[0], top_i[0], a, i))) {
+        /* the heap keeps (loss, map index); the sorted position rides along */
+        if (n_t == cap) {
+          top_v[0] = a; top_i[0] = i; top_j[0] = j;
+          for (int k = 0;;) {  /* sift down */
+            int l = 2 * k + 1, r = l + 1, big = k;
+            if (l < n_t && pair_gt(top_v[l], top_i[l], top_v[big], top_i[big])) big = l;
+            if (r < n_t && pair_gt(top_v[r], top_i[r], top_v[big], top_i[big])) big = r;
+            if (big == k) break;
+            double tv = top_v[k]; top_v[k] = top_v[big]; top_v[big] = tv;
+            int64_t ti = top_i[k]; top_i[k] = top_i[big]; top_i[big] = ti;
+            int64_t tj = top_j[k]; top_j[k] = top_j[big]; top_j[big] = tj;
+            k = big;
+          }
+        } else {
+          int k = n_t++;
+          top_v[k] = a; top_i[k] = i; top_j[k] = j;
+          while (k > 0) {  /* sift up */
+            int p = (k - 1) / 2;
+            if (!pair_gt(top_v[k], top_i[k], top_v[p], top_i[p])) break;
+            double tv = top_v[k]; top_v[k] = top_v[p]; top_v[p] = tv;
+            int64_t ti = top_i[k]; top_i[k] = top_i[p]; top_i[p] = ti;
+            int64_t tj = top_j[k]; top_j[k] = top_j[p]; top_j[p] = tj;
+            k = p;
+          }
+        }
+      }
+      if (lt <= tol) {
+        near_pairs[2 * n_near] = i;
+        near_pairs[2 * n_near + 1] = j;
+        near_lk[n_near++] = lk;  /* reordered below */
       }
     }
-    heap_sort(top_v, top_i, n_t);
+    /* The heap in ascending (loss, index) order (selection: n_t <= MAX_TOP). */
+    for (int a0 = 0; a0 < n_t; a0++) {
+      int best = a0;
+      for (int b0 = a0 + 1; b0 < n_t; b0++)
+        if (pair_gt(top_v[best], top_i[best], top_v[b0], top_i[b0])) best = b0;
+      double tv = top_v[a0]; top_v[a0] = top_v[best]; top_v[best] = tv;
+      int64_t ti = top_i[a0]; top_i[a0] = top_i[best]; top_i[best] = ti;
+      int64_t tj = top_j[a0]; top_j[a0] = top_j[best]; top_j[best] = tj;
+    }
     int tie = 0;
     for (int j = 1; j < n_t; j++)
       if (top_v[j] == top_v[j - 1]) tie = 1;
     if (n_t > n_top) n_t = n_top;
     int n_out = 0;
+    int64_t out_j[MAX_TOP];
     for (int j = 0; j < n_t && n_out < n_starts; j++) {
-      const double *a = Z + 4 * top_i[j];
+      const double *a = Z + 4 * top_j[j];
       int ok = 1;
       for (int c = 0; c < n_out && ok; c++) {
-        const double *b = Z + 4 * out[c];
+        const double *b = Z + 4 * out_j[c];
         double d0 = a[0] - b[0], d1 = a[1] - b[1], dd2 = a[2] - b[2], d3 = a[3] - b[3];
         if (((d0 * d0 + d1 * d1) + dd2 * dd2) + d3 * d3 < min_sep2) ok = 0;
       }
-      if (ok) out[n_out++] = top_i[j];
+      if (ok) {
+        out_j[n_out] = top_j[j];
+        out[n_out++] = top_i[j];
+      }
+    }
+    /* The points within tol in map-index order (numpy's flatnonzero order), with their L_k:
+     * sort the (index, position) pairs, then read L_k again by position. */
+    if (n_near > 1) qsort(near_pairs, (size_t)n_near, 2 * sizeof(int64_t), cmp_pair_index);
+    for (Py_ssize_t q = 0; q < n_near; q++) {
+      const double *z = Z + 4 * near_pairs[2 * q + 1];
+      double dot = (z[0] * c0 + z[2] * c2) + (z[1] * c1 + z[3] * c3);
+      double d2 = (zsq[near_pairs[2 * q + 1]] - 2.0 * dot) + czc;
+      near_lk[q] = sqrt(d2 > 0.0 ? d2 : 0.0);
+      near_pairs[q] = near_pairs[2 * q];  /* compact: the indices first (q <= 2 q) */
     }
     ret = Py_BuildValue("inN", n_out, n_near, PyBool_FromLong(tie));
   }
@@ -155,11 +188,10 @@ done:
   PyBuffer_Release(&tb);
   PyBuffer_Release(&zb);
   PyBuffer_Release(&sb);
+  PyBuffer_Release(&xb);
   PyBuffer_Release(&ob);
   PyBuffer_Release(&nib);
   PyBuffer_Release(&nlb);
-  PyBuffer_Release(&ab);
-  PyBuffer_Release(&kb);
   return ret;
 }
 

@@ -315,12 +315,13 @@ class ThrustMapSearcher(Searcher):
                              "(built at install with a C compiler); it is not there")
         m = len(self.map.thrust_n)
         # the kernel's outputs: chosen indices, and the points within thrust_tol_n with their L_k
-        # (and two scratch arrays)
-        self._kernel_out = (np.empty(self.n_starts, dtype=np.int64), np.empty(m, dtype=np.int64), np.empty(m),
-                            np.empty(m), np.empty(m))
-        # what the kernel reads: C-contiguous float64 (the map's arrays are; no copy then)
-        self._kernel_map = tuple(np.ascontiguousarray(a, dtype=np.float64)
-                                 for a in (self.map.thrust_n, self.map.z, self.map.z_sq))
+        self._kernel_out = (np.empty(self.n_starts, dtype=np.int64), np.empty(2 * m, dtype=np.int64), np.empty(m))
+        # what the kernel reads: the map sorted by thrust (C-contiguous float64), and each
+        # sorted point's index in the map
+        order = np.argsort(self.map.thrust_n, kind="stable")
+        self._kernel_map = (*(np.ascontiguousarray(a[order], dtype=np.float64)
+                              for a in (self.map.thrust_n, self.map.z, self.map.z_sq)),
+                            np.ascontiguousarray(order, dtype=np.int64))
         # the domain as the kernel's projection takes it: motor bounds, step sizes, the two lines
         self._kernel_domain = (np.ascontiguousarray(gait_mod.MOTOR_LOWER, dtype=np.float64),
                                np.ascontiguousarray(gait_mod.MOTOR_UPPER, dtype=np.float64),
@@ -338,12 +339,11 @@ class ThrustMapSearcher(Searcher):
         mp = self.map
         if self.kernel and not (obj.w_e > 0.0 and mp.power_w is not None):
             zc = obj.z_current
-            out, near_idx, near_lk, work_a, work_lk = self._kernel_out
+            out, near_idx, near_lk = self._kernel_out
             n, n_near, tie = _map_starts.choose(
                 *self._kernel_map, float(obj.target_n), float(zc[0]), float(zc[1]), float(zc[2]),
                 float(zc[3]), float(zc @ zc), obj.w_t, obj.w_k, _TOP, self.n_starts,
-                (2.0 * self.map_spacing_steps) ** 2, self.thrust_tol_n, out, near_idx, near_lk,
-                work_a, work_lk)
+                (2.0 * self.map_spacing_steps) ** 2, self.thrust_tol_n, out, near_idx, near_lk)
             if not tie:  # (a tie among the ranked losses: numpy's order of it, below)
                 chosen = out[:n].tolist()
                 if self.n_nearest and n_near:
