@@ -165,5 +165,11 @@ def test_refinement_kernels_are_the_numpy_statements_bit_for_bit():
         obj = s.objective(float(rng.uniform(-1.3, 1.3)), cur, 0.95, 0.05)
         rows = slice(25 * i, 25 * i + 25)
         thrust = t_n[rows] + rng.normal(0, 0.3, 25)
-        np.testing.assert_array_equal(s.newton_steps(obj, z[rows], thrust, g[rows]),
-                                      s._newton_steps_numpy(obj, z[rows], thrust, g[rows]))
+        nxt = s.newton_steps(obj, z[rows], thrust, g[rows])
+        np.testing.assert_array_equal(nxt, s._newton_steps_numpy(obj, z[rows], thrust, g[rows]))
+        scaled = s._scaled_steps(z[rows], nxt)
+        s.kernel = False
+        try:
+            np.testing.assert_array_equal(scaled, s._scaled_steps(z[rows], nxt))
+        finally:
+            s.kernel = True

@@ -350,10 +350,44 @@ done:
   return ret;
 }
 
+/* scaled(cur (k, 4), nxt (k, 4), scales (n_s,), lower, upper, steps, lines, k, out (n_s k, 4))
+ * -> True, or False when a point is not finite: block s of out is project_z(cur + a_s (nxt - cur)). */
+static PyObject *scaled(PyObject *self, PyObject *args) {
+  Py_buffer cb, nb, ab, lb, ub, sb, lnb, ob;
+  Py_ssize_t k;
+  if (!PyArg_ParseTuple(args, "y*y*y*y*y*y*y*nw*", &cb, &nb, &ab, &lb, &ub, &sb, &lnb, &k, &ob)) return NULL;
+  PyObject *ret = NULL;
+  Py_ssize_t n_s = ab.len / (Py_ssize_t)sizeof(double);
+  if (k < 0 || cb.len < k * 32 || nb.len < k * 32 || lb.len < 32 || ub.len < 32 || sb.len < 32 ||
+      lnb.len < 32 || ob.len < n_s * k * 32) {
+    PyErr_SetString(PyExc_ValueError, "scaled: bad buffer sizes");
+    goto done;
+  }
+  {
+    const double *cur = (const double *)cb.buf, *nxt = (const double *)nb.buf, *sc = (const double *)ab.buf;
+    double *out = (double *)ob.buf;
+    int finite = 1;
+    for (Py_ssize_t q = 0; q < n_s; q++)
+      for (Py_ssize_t r = 0; r < k; r++) {
+        double y[4];
+        for (int a = 0; a < 4; a++) y[a] = cur[4 * r + a] + sc[q] * (nxt[4 * r + a] - cur[4 * r + a]);
+        if (!project4(y, (const double *)lb.buf, (const double *)ub.buf, (const double *)sb.buf,
+                      (const double *)lnb.buf, out + 4 * (q * k + r)))
+          finite = 0;
+      }
+    ret = PyBool_FromLong(finite);
+  }
+done:
+  PyBuffer_Release(&cb); PyBuffer_Release(&nb); PyBuffer_Release(&ab); PyBuffer_Release(&lb);
+  PyBuffer_Release(&ub); PyBuffer_Release(&sb); PyBuffer_Release(&lnb); PyBuffer_Release(&ob);
+  return ret;
+}
+
 static PyMethodDef methods[] = {
     {"choose", choose, METH_VARARGS, "The map searcher's warm-start indices in one pass (see the file's header)."},
     {"interpolate", interpolate, METH_VARARGS, "ThrustMap.interpolate's statements per point."},
     {"newton", newton, METH_VARARGS, "ThrustMapSearcher.newton_steps' statements per point."},
+    {"scaled", scaled, METH_VARARGS, "The projected scaled Newton steps of a refinement call."},
     {NULL, NULL, 0, NULL}};
 
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_map_starts",

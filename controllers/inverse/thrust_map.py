@@ -323,6 +323,7 @@ class ThrustMapSearcher(Searcher):
                               for a in (self.map.thrust_n, self.map.z, self.map.z_sq)),
                             np.ascontiguousarray(order, dtype=np.int64))
         # the domain as the kernel's projection takes it: motor bounds, step sizes, the two lines
+        self._kernel_scales = np.asarray(self.step_scales, dtype=np.float64)
         self._kernel_domain = (np.ascontiguousarray(gait_mod.MOTOR_LOWER, dtype=np.float64),
                                np.ascontiguousarray(gait_mod.MOTOR_UPPER, dtype=np.float64),
                                np.ascontiguousarray(gait_mod.STEP_SIZES, dtype=np.float64),
@@ -411,6 +412,18 @@ class ThrustMapSearcher(Searcher):
                         chosen.append(i)
         idx = np.asarray(chosen, dtype=int)
         return mp.z[idx], mp.thrust_n[idx]
+
+    def _scaled_steps(self, cur_z: np.ndarray, nxt: np.ndarray) -> np.ndarray:
+        """``project_z(cur + a (nxt - cur))`` for each ``a`` in ``step_scales``, stacked: ``(len(scales) k, 4)``."""
+        if self.kernel:
+            cur = np.ascontiguousarray(cur_z, dtype=np.float64)
+            k = cur.shape[0]
+            out = np.empty((len(self.step_scales) * k, 4))
+            if _map_starts.scaled(cur, np.ascontiguousarray(nxt, dtype=np.float64), self._kernel_scales,
+                                  *self._kernel_domain, k, out):
+                return out
+        step = nxt - cur_z
+        return project_z(np.vstack([cur_z + a * step for a in self.step_scales]))
 
     def _interpolate(self, z) -> tuple[np.ndarray, np.ndarray]:
         """The map's interpolation ``(k,)``, ``(k, 4)`` at ``z`` ``(k, 4)``: by the kernel when it is used."""
@@ -503,11 +516,7 @@ class ThrustMapSearcher(Searcher):
             corr = ((cur_t - prev_t) - np.einsum("ij,ij->i", g, s)) / np.where(sec, ss, 1.0)
             g = g + np.where(sec, corr, 0.0)[:, None] * s
             nxt = self.newton_steps(obj, cur_z, cur_t, g)
-            if self.step_scales:
-                step = nxt - cur_z
-                cand = np.vstack([nxt, project_z(np.vstack([cur_z + a * step for a in self.step_scales]))])
-            else:
-                cand = nxt
+            cand = np.vstack([nxt, self._scaled_steps(cur_z, nxt)]) if self.step_scales else nxt
             loss_a, thrust_a, _, _, _ = obj.terms(cand)  # ONE call for every live start
             n_iter += 1
             k = int(np.argmin(loss_a))
