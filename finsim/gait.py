@@ -194,6 +194,10 @@ def fold(gaits) -> tuple[np.ndarray, np.ndarray]:
     return out, sign
 
 
+_LOWER_TOL: Final = LOWER - _TOL  # (4,) check_gaits' bounds, the tolerance included
+_UPPER_TOL: Final = UPPER + _TOL
+
+
 def check_gaits(gaits, name: str = "gaits", attainable: bool = False) -> np.ndarray:
     """Validate gaits of either half and return them as ``(n, 4)``.
 
@@ -205,16 +209,15 @@ def check_gaits(gaits, name: str = "gaits", attainable: bool = False) -> np.ndar
     """
     g = as_gaits(gaits, name)
     pos, _ = fold(g)
-    for j, col in enumerate(COLUMNS):
-        lo = pos[:, j] < LOWER[j] - _TOL
-        hi = pos[:, j] > UPPER[j] + _TOL
-        if lo.any() or hi.any():
-            i = int(np.flatnonzero(lo | hi)[0])
-            raise ValueError(
-                f"{name}[{i}]: {col} = {g[i, j]:g} {UNITS[j]} is outside the gait bounds "
-                f"[{LOWER[j]:g}, {UPPER[j]:g}] (for a reverse gait, the mirrored value "
-                f"{pos[i, j]:g} must lie there)"
-            )
+    out = (pos < _LOWER_TOL) | (pos > _UPPER_TOL)  # (n, 4): outside the bounds (NaN: as_gaits raised)
+    if out.any():  # the first column with an offender, its first row (the per-column checks' order)
+        j = int(np.flatnonzero(out.any(axis=0))[0])
+        i = int(np.flatnonzero(out[:, j])[0])
+        raise ValueError(
+            f"{name}[{i}]: {COLUMNS[j]} = {g[i, j]:g} {UNITS[j]} is outside the gait bounds "
+            f"[{LOWER[j]:g}, {UPPER[j]:g}] (for a reverse gait, the mirrored value "
+            f"{pos[i, j]:g} must lie there)"
+        )
     if attainable:
         margin = attainability_margin(g)
         bad = np.any(margin < -_TOL, axis=1)

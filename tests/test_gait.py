@@ -132,3 +132,24 @@ def test_project_motor_keeps_pitch_sign_and_reaches_the_lines():
     np.testing.assert_allclose(m[0], [97 - 60, -(75 - 52), 2.0, 0.125])
     np.testing.assert_allclose(m[1], [10.0, 55.0, 0.75, -0.0625])
     assert gait.in_domain(gait.fold(gait.from_motor(m))[0]).all()
+
+
+def test_check_gaits_names_the_first_column_then_row_out_of_bounds():
+    """The vectorised bounds check reports what the per-column checks reported: the first
+    column (in COLUMNS order) with a gait outside, and its first such gait."""
+    import numpy as np
+    import pytest
+
+    from finsim import gait as gait_mod
+
+    g = np.tile([20.0, 20.0, 1.2, 0.0], (4, 1))
+    g[3, 0] = 60.0  # stroke of gait 3 out
+    g[1, 2] = 2.5  # frequency of gait 1 out
+    g[2, 0] = 70.0  # stroke of gait 2 out: column 0 comes first, row 2 before row 3
+    with pytest.raises(ValueError, match=r"gaits\[2\]: stroke_amp_deg = 70"):
+        gait_mod.check_gaits(g)
+    g[2, 0] = g[3, 0] = 20.0
+    with pytest.raises(ValueError, match=r"gaits\[1\]: flap_freq_hz = 2.5"):
+        gait_mod.check_gaits(g)
+    g[1, 2] = 1.2
+    assert gait_mod.check_gaits(g).shape == (4, 4)

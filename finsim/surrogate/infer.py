@@ -458,7 +458,8 @@ class LSTMForwardModel(_FastFold, SymmetricForwardModel):
             return np.zeros(0) if mean_only else np.zeros((0, HISTORY_SAMPLES))
         if mean_only and self._fused is not None and backend in ("auto", "fused"):
             return self._fused.mean_thrust_n(gaits)  # MotorAngles50's arithmetic and the network, in C
-        stroke, pitch = self.angles(gaits)
+        # MotorAngles50's arithmetic: in C when the kernel is built (bit-identical, tested)
+        stroke, pitch = self.angles(gaits) if self._fused is None else self._fused.motor_angles(gaits)
         if backend == "fused":
             backend = "lean"  # histories: the kernel computes cycle means only
         if backend == "auto":
