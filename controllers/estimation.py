@@ -150,9 +150,12 @@ class PositionKalman:
     # copies, a deepcopy of z, likelihood resets): the closed loop calls them once per
     # position sample, ~30 times a cycle. The state and the update run in Python floats:
     # with H = [1, 0] and F = [[1, dt], [0, 1]] every entry of filterpy's matrix products
-    # is a single product, a sum of a product and an exact term (a factor 1 or 0), or
-    # ``x0 + dt x1``; written out, they are the same roundings. The one product numpy's
-    # BLAS may fuse (a multiply-add in ``F P F'``) stays a numpy call on the same operands.
+    # is a single product, a product plus an exact term (a factor 1 or 0), or
+    # ``x0 + dt x1``; written out they round as numpy's products do (OpenBLAS computes a
+    # 2 x 2 entry as the first product, then a fused multiply-add of the second, which
+    # for these entries is the plain sum; the tests compare the bits with filterpy's).
+    # The products where that fused multiply-add does round differently (``F P F'``)
+    # stay numpy calls on the same operands.
     def _predict(self, dt_s: float, accel_m_s2: float) -> None:
         if dt_s <= 0:
             return

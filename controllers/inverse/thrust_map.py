@@ -63,6 +63,11 @@ Design:
    within 1 ms (issue 13; ``docs/benchmarks.md`` has the losses before and after).
 
 Domain: every evaluated point is projected (``finsim.gait.project_motor``).
+
+Speed: the optional C extension ``_map_starts`` (``controllers/inverse/_map_starts.c``)
+runs the warm starts, the interpolation, the Newton steps and the scaled steps with the
+numpy paths' arithmetic in the same order (bit-identical answers,
+``tests/test_inverse_map_parity.py``); the numpy paths stay for installs without it.
 """
 
 from __future__ import annotations
@@ -281,8 +286,9 @@ class ThrustMapSearcher(Searcher):
     ``thrust_tol_n`` (0.02 N, for the nearest thrust-matching starts), ``keep`` (2),
     ``max_iterations`` (3, forward calls per search), ``step_scales`` ((0.5, 1.5),
     scaled Newton steps evaluated beside each refinement), ``tol_n`` (1e-4 N), ``kernel``
-    (None: the compiled one-pass warm-start kernel ``_map_starts`` when it is built; False:
-    the numpy passes; True: the kernel or ``ValueError``), plus the common options of
+    (None: the compiled kernels ``_map_starts`` for the warm starts, the interpolation and
+    the Newton steps when they are built; False: the numpy paths; True: the kernels or
+    ``ValueError``; the answers are the same bits either way), plus the common options of
     :class:`~finsim.controllers.inverse.base.Searcher`. The map is built at construction
     (cached per forward model).
 
@@ -308,7 +314,7 @@ class ThrustMapSearcher(Searcher):
         self.step_scales = tuple(check_positive("step_scales", a) for a in step_scales)
         self.map = thrust_map(forward_model, self.map_spacing_steps)
         self._buffers = None  # warm_starts' work arrays over the map's points, made on first use
-        # the one-pass kernel when built (kernel=False: the numpy passes, for comparison)
+        # the compiled kernels when built (kernel=False: the numpy paths, for comparison)
         self.kernel = _map_starts is not None if kernel is None else bool(kernel)
         if self.kernel and _map_starts is None:
             raise ValueError("kernel=True needs the compiled finsim.controllers.inverse._map_starts "
@@ -332,10 +338,11 @@ class ThrustMapSearcher(Searcher):
     def warm_starts(self, obj: Objective) -> tuple[np.ndarray, np.ndarray]:
         """Map starts ``(s, 4)`` and their thrust ``(s,)`` (N) for one request.
 
-        The passes over the map's ``m`` points write into buffers kept by the searcher
-        (``(m,)`` float64, allocated once: a fresh 200 kB temporary per pass cost more
-        than the arithmetic), so one searcher object must not search from two threads
-        at once.
+        With the kernel: one visit of the map sorted by thrust (``_map_starts.choose``),
+        the same starts as the numpy passes (:meth:`_warm_starts_numpy`, also taken on a
+        tie among the ranked losses and for ``w_e > 0``). Both write into work arrays kept
+        by the searcher (allocated once: a fresh 200 kB temporary per pass cost more than
+        the arithmetic), so one searcher object must not search from two threads at once.
         """
         mp = self.map
         if self.kernel and not (obj.w_e > 0.0 and mp.power_w is not None):
