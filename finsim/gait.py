@@ -51,7 +51,10 @@ import dataclasses
 from typing import Final
 
 import numpy as np
-from numpy._core import umath as _umath
+try:  # numpy >= 2
+    from numpy._core import umath as _umath
+except ImportError:  # numpy 1.26
+    from numpy.core import umath as _umath
 
 _clip = _umath.clip  # the ufunc np.clip calls, without np.clip's Python wrapper (same values)
 

@@ -78,7 +78,10 @@ import weakref
 from pathlib import Path
 
 import numpy as np
-from numpy._core import umath as _umath
+try:  # numpy >= 2
+    from numpy._core import umath as _umath
+except ImportError:  # numpy 1.26
+    from numpy.core import umath as _umath
 
 from finsim.controllers.inverse.base import Searcher, check_positive, reversal_flip
 from finsim.controllers.inverse.loss import ForwardModelError, Objective, has_power, motor_to_positive, project_z
