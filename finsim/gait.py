@@ -51,6 +51,12 @@ import dataclasses
 from typing import Final
 
 import numpy as np
+try:  # numpy >= 2
+    from numpy._core import umath as _umath
+except ImportError:  # numpy 1.26
+    from numpy.core import umath as _umath
+
+_clip = _umath.clip  # the ufunc np.clip calls, without np.clip's Python wrapper (same values)
 
 COLUMNS: Final = ("stroke_amp_deg", "pitch_amp_deg", "flap_freq_hz", "offset_cycles")
 UNITS: Final = ("deg", "deg", "Hz", "cycle")
@@ -191,6 +197,10 @@ def fold(gaits) -> tuple[np.ndarray, np.ndarray]:
     return out, sign
 
 
+_LOWER_TOL: Final = LOWER - _TOL  # (4,) check_gaits' bounds, the tolerance included
+_UPPER_TOL: Final = UPPER + _TOL
+
+
 def check_gaits(gaits, name: str = "gaits", attainable: bool = False) -> np.ndarray:
     """Validate gaits of either half and return them as ``(n, 4)``.
 
@@ -202,16 +212,15 @@ def check_gaits(gaits, name: str = "gaits", attainable: bool = False) -> np.ndar
     """
     g = as_gaits(gaits, name)
     pos, _ = fold(g)
-    for j, col in enumerate(COLUMNS):
-        lo = pos[:, j] < LOWER[j] - _TOL
-        hi = pos[:, j] > UPPER[j] + _TOL
-        if lo.any() or hi.any():
-            i = int(np.flatnonzero(lo | hi)[0])
-            raise ValueError(
-                f"{name}[{i}]: {col} = {g[i, j]:g} {UNITS[j]} is outside the gait bounds "
-                f"[{LOWER[j]:g}, {UPPER[j]:g}] (for a reverse gait, the mirrored value "
-                f"{pos[i, j]:g} must lie there)"
-            )
+    out = (pos < _LOWER_TOL) | (pos > _UPPER_TOL)  # (n, 4): outside the bounds (NaN: as_gaits raised)
+    if out.any():  # the first column with an offender, its first row (the per-column checks' order)
+        j = int(np.flatnonzero(out.any(axis=0))[0])
+        i = int(np.flatnonzero(out[:, j])[0])
+        raise ValueError(
+            f"{name}[{i}]: {COLUMNS[j]} = {g[i, j]:g} {UNITS[j]} is outside the gait bounds "
+            f"[{LOWER[j]:g}, {UPPER[j]:g}] (for a reverse gait, the mirrored value "
+            f"{pos[i, j]:g} must lie there)"
+        )
     if attainable:
         margin = attainability_margin(g)
         bad = np.any(margin < -_TOL, axis=1)
@@ -248,11 +257,11 @@ def project_to_domain(gaits) -> np.ndarray:
 def _project(g: np.ndarray, lower, upper) -> np.ndarray:
     """Clip ``g`` ``(n, 4)`` to ``lower..upper``, then each amplitude (its sign kept) to its
     attainability line at the clipped frequency; a new array."""
-    g = np.clip(g, lower, upper)
+    g = _clip(g, lower, upper)
     ff = g[:, 2]
     g[:, 0] = np.minimum(g[:, 0], STROKE_LINE_DEG[0] - STROKE_LINE_DEG[1] * ff)
     p_max = PITCH_LINE_DEG[0] - PITCH_LINE_DEG[1] * ff
-    g[:, 1] = np.clip(g[:, 1], -p_max, p_max)  # = minimum(p, p_max) where p >= 0
+    g[:, 1] = _clip(g[:, 1], -p_max, p_max)  # = minimum(p, p_max) where p >= 0
     return g
 
 

@@ -171,10 +171,20 @@ def has_power(forward_model) -> bool:
     return bool(getattr(forward_model, "has_power", True))
 
 
+_STEPS: Final = np.asarray(gait_mod.STEP_SIZES, dtype=float)  # (4,) step sizes of the normalisation
+
+
 def project_z(z) -> np.ndarray:
-    """Project normalised motor-space points ``(k, 4)`` onto the domain (bounds + lines)."""
-    m = gait_mod.from_normalised(np.atleast_2d(z))
-    return gait_mod.to_normalised(gait_mod.project_motor(m))
+    """Project normalised motor-space points ``(k, 4)`` onto the domain (bounds + lines).
+
+    ``to_normalised(project_motor(from_normalised(z)))`` with the same arithmetic, without
+    the wrappers' checks but the finiteness one (a NaN raises as ``as_gaits`` does).
+    """
+    g = gait_mod._project(np.atleast_2d(np.asarray(z, dtype=float)) * _STEPS,
+                          gait_mod.MOTOR_LOWER, gait_mod.MOTOR_UPPER)
+    if not np.isfinite(g).all():
+        gait_mod.as_gaits(g)  # raises naming the row and column
+    return g / _STEPS
 
 
 def motor_to_positive(m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -238,7 +248,12 @@ class Objective:
         self.flow_speed_m_s = float(flow_speed_m_s)
         self.power_scale_w = float(power_scale_w)
         self.max_evals = int(max_evals)
-        self.z_current = gait_mod.to_normalised(gait_mod.to_motor(self.current[None]))[0]
+        # to_normalised(to_motor(current)) written out (the gait is checked above): a
+        # reverse gait (-s, -p, f, -o) is the command (s, -p, f, o)
+        motor = self.current.copy()
+        if motor[0] < 0 or motor[1] < 0:
+            motor[0], motor[3] = -self.current[0], -self.current[3]
+        self.z_current = (motor + 0.0) / _STEPS
         self.reversal = reversal
         if (reversal == "free-turn" and self.target_n != 0.0
                 and np.sign(self.target_n) != gait_mod.motor_sign(self.z_current[None])[0]):
@@ -248,6 +263,9 @@ class Objective:
         self.z_start = project_z(self.z_current)[0]  # (4,) in the domain
         # key -> (thrust_n of the command (signed), power_w)
         self._cache: dict[tuple, tuple[float, float]] = {}
+        # exact bytes of a (4,) float64 row -> (the five (k,) arrays of a terms() call, row):
+        # terms() of a row it has already answered, without keys or lookups (see terms)
+        self._rows: dict[bytes, tuple[tuple, int]] = {}
         self.n_evals = 0
         self.n_calls = 0
 
@@ -265,40 +283,49 @@ class Objective:
     def keys(z) -> list[tuple]:
         """Cache keys of the rows of ``z`` ``(k, 4)``: :meth:`key` of each row, in one rounding."""
         rounded = np.round(np.asarray(z, dtype=float).reshape(-1, 4), _KEY_DECIMALS) + 0.0
-        return [tuple(r) for r in rounded.tolist()]
+        return list(map(tuple, rounded.tolist()))
 
     def _fill(self, z: np.ndarray, keys: list[tuple] | None = None) -> None:
-        new_keys, new_rows = [], []
+        new_keys, new_idx = [], []
         seen = set()
         cache = self._cache
-        for row, k in zip(z, self.keys(z) if keys is None else keys):
+        for i, k in enumerate(self.keys(z) if keys is None else keys):
             if k not in cache and k not in seen:
                 seen.add(k)
                 new_keys.append(k)
-                new_rows.append(row)
-        if not new_rows:
+                new_idx.append(i)
+        if not new_idx:
             return
-        gaits, sign = motor_to_positive(gait_mod.from_normalised(np.asarray(new_rows)))
+        n_new = len(new_idx)
+        # motor_to_positive(from_normalised(rows)), written out: (s, |p|, f, o) and the sign of p
+        gaits = np.asarray(z, dtype=float)[new_idx] * _STEPS
+        sign = np.where(gaits[:, 1] < 0, -1.0, 1.0)
+        gaits[:, 1] = np.abs(gaits[:, 1])
         thrust = np.asarray(self.model.mean_thrust_n(gaits), dtype=float).reshape(-1)
         self.n_calls += 1
         if self.w_e > 0.0:
             power = np.asarray(self.model.mean_power_w(gaits), dtype=float).reshape(-1)
             self.n_calls += 1
         else:
-            power = np.full(len(new_rows), np.nan)
+            power = None
         for name, out in (("mean_thrust_n", thrust), ("mean_power_w", power)):
-            if out.shape[0] != len(new_rows):
+            if out is not None and out.shape[0] != n_new:
                 raise ValueError(
                     f"forward_model.{name} returned {out.shape[0]} values for "
-                    f"{len(new_rows)} gaits"
+                    f"{n_new} gaits"
                 )
-        for name, out in (("mean_thrust_n", thrust), ("mean_power_w", power if self.w_e > 0.0 else None)):
-            if out is not None and not np.all(np.isfinite(out)):
+        for name, out in (("mean_thrust_n", thrust), ("mean_power_w", power)):
+            if out is not None and not np.isfinite(out).all():
                 self._raise_non_finite(name, gaits, out)
-        self.n_evals += len(new_rows)
+        self.n_evals += n_new
         thrust = sign * thrust  # the paper's symmetry: T(s, -p, f, o) = -T(s, p, f, o)
-        for k, t, p in zip(new_keys, thrust, power):
-            self._cache[k] = (float(t), float(p))
+        if power is None:
+            nan = float("nan")
+            for k, t in zip(new_keys, thrust.tolist()):
+                cache[k] = (t, nan)
+        else:
+            for k, t, p in zip(new_keys, thrust.tolist(), power.tolist()):
+                cache[k] = (t, p)
 
     def _raise_non_finite(self, name: str, gaits: np.ndarray, out: np.ndarray) -> None:
         bad = np.flatnonzero(~np.isfinite(out))
@@ -320,6 +347,7 @@ class Objective:
         never been asked, so the budget and a later request of them are as without the
         speculation. The forward call stays counted in ``n_calls`` (it was made anyway).
         """
+        self._rows.clear()  # a forgotten point may be evaluated again (in another batch)
         for k in keys:
             if self._cache.pop(k, None) is not None:
                 self.n_evals -= 1
@@ -345,6 +373,11 @@ class Objective:
         the signed thrust of the command.
         """
         z = np.atleast_2d(np.asarray(z, dtype=float))
+        if z.shape[0] == 1:  # a row already answered (the base's start and answer checks)
+            hit = self._rows.get(np.ascontiguousarray(z).tobytes())
+            if hit is not None:
+                arrays, i = hit
+                return tuple(a[i:i + 1].copy() for a in arrays)
         keys = self.keys(z)
         self._fill(z, keys)
         cache = self._cache
@@ -355,7 +388,16 @@ class Objective:
         le = (self.efficiency_loss(gait_mod.motor_sign(z) * thrust, power) if self.w_e > 0
               else np.zeros(len(z)))  # efficiency of the fin in its own direction
         loss = self.w_t * lt + self.w_k * lk + self.w_e * le
-        return loss, thrust, lt, lk, le
+        # Remember each row's answer by its exact bits: a row's terms depend only on its
+        # bits and its cache entry, which stays until forget() (which clears this too).
+        # Elementwise arithmetic and the row-wise L_k sum give a row the same bits in
+        # any batch (tests/test_inverse_map_parity.py).
+        out = (loss, thrust, lt, lk, le)
+        raw = np.ascontiguousarray(z).tobytes()
+        rows = self._rows
+        for i in range(z.shape[0]):
+            rows[raw[32 * i:32 * i + 32]] = (out, i)
+        return out
 
     def _kinematic_loss(self, z: np.ndarray) -> np.ndarray:
         """``L_k`` of normalised motor-space points ``(k, 4)`` from the actual current gait, steps."""

@@ -63,6 +63,11 @@ Design:
    within 1 ms (issue 13; ``docs/benchmarks.md`` has the losses before and after).
 
 Domain: every evaluated point is projected (``finsim.gait.project_motor``).
+
+Speed: the optional C extension ``_map_starts`` (``controllers/inverse/_map_starts.c``)
+runs the warm starts, the interpolation, the Newton steps and the scaled steps with the
+numpy paths' arithmetic in the same order (bit-identical answers,
+``tests/test_inverse_map_parity.py``); the numpy paths stay for installs without it.
 """
 
 from __future__ import annotations
@@ -73,6 +78,10 @@ import weakref
 from pathlib import Path
 
 import numpy as np
+try:  # numpy >= 2
+    from numpy._core import umath as _umath
+except ImportError:  # numpy 1.26
+    from numpy.core import umath as _umath
 
 from finsim.controllers.inverse.base import Searcher, check_positive, reversal_flip
 from finsim.controllers.inverse.loss import ForwardModelError, Objective, has_power, motor_to_positive, project_z
@@ -80,6 +89,13 @@ from finsim import gait as gait_mod
 
 _MAP_CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 _BUILD_BATCH = 4096  # gaits per forward call while building the map
+try:  # the optional one-pass warm-start kernel (controllers/inverse/_map_starts.c)
+    from finsim.controllers.inverse import _map_starts
+except ImportError:  # not built (no C compiler at install): the numpy passes run instead
+    _map_starts = None
+
+_clip = _umath.clip  # the ufunc np.clip calls, without its Python wrapper (same values)
+_TOP = 64  # map points ranked for the separated starts
 _MAP_FORMAT = "finsim-map-1"  # part of the disk-cache key: change it when the stored values change
 
 
@@ -156,20 +172,41 @@ class ThrustMap:
         # (nodes, 5): thrust and gradient per node, gathered together by interpolate()
         self._values = np.concatenate([self.grid_thrust_n[..., None], self.grid_grad],
                                       axis=-1).reshape(-1, 5)
-        self._bits = np.array([[(c >> b) & 1 for b in range(4)] for c in range(16)])  # (16, 4)
+        bits = np.array([[(c >> b) & 1 for b in range(4)] for c in range(16)])  # (16, 4) cell corners
+        self._corner = bits == 1  # (16, 4): corner c takes the upper node along axis a
         self._strides = np.array([int(np.prod(shape[a + 1:])) for a in range(4)])
+        self._corner_offsets = bits @ self._strides  # (16,) flat offset of each corner from the cell's origin
+        self._i_max = self._n - 2  # (4,) last cell origin along each axis
         self.z_sq = np.einsum("ij,ij->i", self.z, self.z)  # (m,) |z|^2, for the starts' L_k
+        # what interpolate_kernel passes to the C kernel (contiguous float64 / int64)
+        self._kernel_grid = (np.ascontiguousarray(self._values, dtype=np.float64),
+                             np.ascontiguousarray(self._lo, dtype=np.float64),
+                             np.ascontiguousarray(self._h, dtype=np.float64),
+                             np.ascontiguousarray(self._i_max, dtype=np.int64),
+                             np.ascontiguousarray(self._strides, dtype=np.int64),
+                             np.ascontiguousarray(self._corner_offsets, dtype=np.int64),
+                             np.ascontiguousarray(self._corner, dtype=np.uint8))
 
     def interpolate(self, z) -> tuple[np.ndarray, np.ndarray]:
         """Multilinear interpolation at normalised points ``(k, 4)``: thrust ``(k,)``, grad ``(k, 4)``."""
-        z = np.atleast_2d(np.asarray(z, dtype=float))
+        if not (type(z) is np.ndarray and z.ndim == 2 and z.dtype == np.float64):
+            z = np.atleast_2d(np.asarray(z, dtype=float))
         u = (z - self._lo) / self._h
-        i0 = np.clip(np.floor(u).astype(int), 0, self._n - 2)  # (k, 4)
-        t = np.clip(u - i0, 0.0, 1.0)
-        flat = (i0[:, None, :] + self._bits[None]) @ self._strides  # (k, 16)
-        w = np.prod(np.where(self._bits[None] == 1, t[:, None, :], 1.0 - t[:, None, :]), axis=2)
+        i0 = _clip(np.floor(u).astype(int), 0, self._i_max)  # (k, 4) cell origins
+        t = _clip(u - i0, 0.0, 1.0)  # (k, 4) position in the cell
+        flat = (i0 @ self._strides)[:, None] + self._corner_offsets  # (k, 16) corner nodes
+        tc = t[:, None, :]
+        w = np.where(self._corner, tc, 1.0 - tc).prod(axis=2)  # (k, 16) corner weights
         v = np.einsum("kc,kcj->kj", w, self._values[flat])  # (k, 5)
         return v[:, 0], v[:, 1:]
+
+    def interpolate_kernel(self, z) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`interpolate` by the compiled kernel (the same statements, bit-identical); needs it built."""
+        z = np.ascontiguousarray(np.atleast_2d(z), dtype=np.float64)
+        k = z.shape[0]
+        thrust, grad = np.empty(k), np.empty((k, 4))
+        _map_starts.interpolate(*self._kernel_grid, z, k, thrust, grad)
+        return thrust, grad
 
 
 def cache_dir() -> Path | None:
@@ -251,9 +288,15 @@ class ThrustMapSearcher(Searcher):
     Options: ``map_spacing_steps`` (1.0), ``n_starts`` (3), ``n_nearest`` (1),
     ``thrust_tol_n`` (0.02 N, for the nearest thrust-matching starts), ``keep`` (2),
     ``max_iterations`` (3, forward calls per search), ``step_scales`` ((0.5, 1.5),
-    scaled Newton steps evaluated beside each refinement), ``tol_n`` (1e-4 N), plus the common options of
+    scaled Newton steps evaluated beside each refinement), ``tol_n`` (1e-4 N), ``kernel``
+    (None: the compiled kernels ``_map_starts`` for the warm starts, the interpolation and
+    the Newton steps when they are built; False: the numpy paths; True: the kernels or
+    ``ValueError``; the answers are the same bits either way), plus the common options of
     :class:`~finsim.controllers.inverse.base.Searcher`. The map is built at construction
     (cached per forward model).
+
+    Raises:
+      ValueError: a bad option, or ``kernel=True`` without the compiled kernel.
     """
 
     name = "map"
@@ -262,7 +305,7 @@ class ThrustMapSearcher(Searcher):
     def __init__(self, forward_model, map_spacing_steps: float = 1.0, n_starts: int = 3,
                  n_nearest: int = 1, thrust_tol_n: float = 0.02, keep: int = 2,
                  max_iterations: int = 3, tol_n: float = 1e-4,
-                 step_scales: tuple = (0.5, 1.5), **common):
+                 step_scales: tuple = (0.5, 1.5), kernel: bool | None = None, **common):
         super().__init__(forward_model, **common)
         self.map_spacing_steps = check_positive("map_spacing_steps", map_spacing_steps)
         self.n_starts = check_positive("n_starts", n_starts, integer=True, allow_zero=True)
@@ -273,44 +316,149 @@ class ThrustMapSearcher(Searcher):
         self.tol_n = check_positive("tol_n", tol_n, allow_zero=True)
         self.step_scales = tuple(check_positive("step_scales", a) for a in step_scales)
         self.map = thrust_map(forward_model, self.map_spacing_steps)
+        self._buffers = None  # warm_starts' work arrays over the map's points, made on first use
+        # the compiled kernels when built (kernel=False: the numpy paths, for comparison)
+        self.kernel = _map_starts is not None if kernel is None else bool(kernel)
+        if self.kernel and _map_starts is None:
+            raise ValueError("kernel=True needs the compiled finsim.controllers.inverse._map_starts "
+                             "(built at install with a C compiler); it is not there")
+        m = len(self.map.thrust_n)
+        # the kernel's outputs: chosen indices, and the points within thrust_tol_n with their L_k
+        self._kernel_out = (np.empty(self.n_starts, dtype=np.int64), np.empty(2 * m, dtype=np.int64), np.empty(m))
+        # what the kernel reads: the map sorted by thrust (C-contiguous float64), and each
+        # sorted point's index in the map
+        order = np.argsort(self.map.thrust_n, kind="stable")
+        self._kernel_map = (*(np.ascontiguousarray(a[order], dtype=np.float64)
+                              for a in (self.map.thrust_n, self.map.z, self.map.z_sq)),
+                            np.ascontiguousarray(order, dtype=np.int64))
+        # the domain as the kernel's projection takes it: motor bounds, step sizes, the two lines
+        self._kernel_scales = np.asarray(self.step_scales, dtype=np.float64)
+        self._kernel_domain = (np.ascontiguousarray(gait_mod.MOTOR_LOWER, dtype=np.float64),
+                               np.ascontiguousarray(gait_mod.MOTOR_UPPER, dtype=np.float64),
+                               np.ascontiguousarray(gait_mod.STEP_SIZES, dtype=np.float64),
+                               np.array([*gait_mod.STROKE_LINE_DEG, *gait_mod.PITCH_LINE_DEG], dtype=np.float64))
 
     def warm_starts(self, obj: Objective) -> tuple[np.ndarray, np.ndarray]:
-        """Map starts ``(s, 4)`` and their thrust ``(s,)`` (N) for one request."""
+        """Map starts ``(s, 4)`` and their thrust ``(s,)`` (N) for one request.
+
+        With the kernel: one visit of the map sorted by thrust (``_map_starts.choose``),
+        the same starts as the numpy passes (:meth:`_warm_starts_numpy`, also taken on a
+        tie among the ranked losses and for ``w_e > 0``). Both write into work arrays kept
+        by the searcher (allocated once: a fresh 200 kB temporary per pass cost more than
+        the arithmetic), so one searcher object must not search from two threads at once.
+        """
         mp = self.map
-        lt = np.abs(obj.target_n - mp.thrust_n)
+        if self.kernel and not (obj.w_e > 0.0 and mp.power_w is not None):
+            zc = obj.z_current
+            out, near_idx, near_lk = self._kernel_out
+            n, n_near, tie = _map_starts.choose(
+                *self._kernel_map, float(obj.target_n), float(zc[0]), float(zc[1]), float(zc[2]),
+                float(zc[3]), float(zc @ zc), obj.w_t, obj.w_k, _TOP, self.n_starts,
+                (2.0 * self.map_spacing_steps) ** 2, self.thrust_tol_n, out, near_idx, near_lk)
+            if not tie:  # (a tie among the ranked losses: numpy's order of it, below)
+                chosen = out[:n].tolist()
+                if self.n_nearest and n_near:
+                    # the numpy path's selection on the same values (its tie order too)
+                    lk_near = near_lk[:n_near]
+                    pos = np.argpartition(lk_near, min(self.n_nearest, n_near) - 1)[: self.n_nearest]
+                    for i in near_idx[:n_near][pos[np.argsort(lk_near[pos], kind="stable")]].tolist():
+                        if i not in chosen:
+                            chosen.append(i)
+                idx = np.asarray(chosen, dtype=int)
+                return mp.z[idx], mp.thrust_n[idx]
+        return self._warm_starts_numpy(obj)
+
+    def _warm_starts_numpy(self, obj: Objective) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`warm_starts` in numpy passes (the path without the kernel, and for ``w_e > 0``)."""
+        mp = self.map
+        buf = self._buffers
+        if buf is None:
+            m = len(mp.thrust_n)
+            buf = self._buffers = (np.empty(m), np.empty(m), np.empty(m), np.empty(m), np.empty(m, dtype=bool))
+        lt, lk, approx, tmp, near_mask = buf
+        np.subtract(obj.target_n, mp.thrust_n, out=lt)
+        np.abs(lt, out=lt)  # L_t of every map point, N
         # |z - z_c|^2 = |z|^2 - 2 z . z_c + |z_c|^2 (one matrix-vector product)
         zc = obj.z_current
-        lk = np.sqrt(np.maximum(mp.z_sq - 2.0 * (mp.z @ zc) + float(zc @ zc), 0.0))
-        approx = obj.w_t * lt + obj.w_k * lk
+        np.matmul(mp.z, zc, out=lk)
+        np.multiply(2.0, lk, out=lk)
+        np.subtract(mp.z_sq, lk, out=lk)
+        np.add(lk, float(zc @ zc), out=lk)
+        np.maximum(lk, 0.0, out=lk)
+        np.sqrt(lk, out=lk)  # L_k of every map point, steps
+        np.multiply(obj.w_t, lt, out=approx)
+        np.add(approx, np.multiply(obj.w_k, lk, out=tmp), out=approx)  # w_t L_t + w_k L_k
         if obj.w_e > 0.0 and mp.power_w is not None:
             approx = approx + obj.w_e * obj.efficiency_loss(mp.thrust_n, mp.power_w)
         min_sep2 = (2.0 * self.map_spacing_steps) ** 2
-        chosen: list[int] = []
         # the best few dozen by the map's loss, in order (argpartition, not a full sort)
-        top = min(len(approx), 64)
+        top = min(len(approx), _TOP)
         cand = np.argpartition(approx, top - 1)[:top]
         cand = cand[np.argsort(approx[cand], kind="stable")]
-        zs = mp.z[cand]
-        for j, i in enumerate(cand):
-            if len(chosen) >= self.n_starts:
-                break
-            if all(float(np.sum((zs[j] - mp.z[c]) ** 2)) >= min_sep2 for c in chosen):
-                chosen.append(int(i))
+        # at least 2 map spacings apart: ((a + b) + c) + d of the squared differences, the
+        # order of np.sum over 4 values, in Python floats (a few rows are looked at)
+        chosen: list[int] = []
+        chosen_z: list[list[float]] = []
+        n_starts = self.n_starts
+        if n_starts:
+            for i, (a0, a1, a2, a3) in zip(cand.tolist(), mp.z[cand].tolist()):
+                for b0, b1, b2, b3 in chosen_z:
+                    d0, d1, d2, d3 = a0 - b0, a1 - b1, a2 - b2, a3 - b3
+                    if d0 * d0 + d1 * d1 + d2 * d2 + d3 * d3 < min_sep2:
+                        break
+                else:
+                    chosen.append(i)
+                    chosen_z.append((a0, a1, a2, a3))
+                    if len(chosen) >= n_starts:
+                        break
         if self.n_nearest:
-            near = np.flatnonzero(lt <= self.thrust_tol_n)
+            np.less_equal(lt, self.thrust_tol_n, out=near_mask)
+            near = np.flatnonzero(near_mask)
             if len(near):
-                order = near[np.argpartition(lk[near], min(self.n_nearest, len(near)) - 1)[: self.n_nearest]]
-                for i in order[np.argsort(lk[order], kind="stable")]:
-                    if int(i) not in chosen:
-                        chosen.append(int(i))
+                lk_near = lk[near]
+                order = near[np.argpartition(lk_near, min(self.n_nearest, len(near)) - 1)[: self.n_nearest]]
+                for i in order[np.argsort(lk[order], kind="stable")].tolist():
+                    if i not in chosen:
+                        chosen.append(i)
         idx = np.asarray(chosen, dtype=int)
         return mp.z[idx], mp.thrust_n[idx]
+
+    def _scaled_steps(self, cur_z: np.ndarray, nxt: np.ndarray) -> np.ndarray:
+        """``project_z(cur + a (nxt - cur))`` for each ``a`` in ``step_scales``, stacked: ``(len(scales) k, 4)``."""
+        if self.kernel:
+            cur = np.ascontiguousarray(cur_z, dtype=np.float64)
+            k = cur.shape[0]
+            out = np.empty((len(self.step_scales) * k, 4))
+            if _map_starts.scaled(cur, np.ascontiguousarray(nxt, dtype=np.float64), self._kernel_scales,
+                                  *self._kernel_domain, k, out):
+                return out
+        step = nxt - cur_z
+        return project_z(np.vstack([cur_z + a * step for a in self.step_scales]))
+
+    def _interpolate(self, z) -> tuple[np.ndarray, np.ndarray]:
+        """The map's interpolation ``(k,)``, ``(k, 4)`` at ``z`` ``(k, 4)``: by the kernel when it is used."""
+        return self.map.interpolate_kernel(z) if self.kernel else self.map.interpolate(z)
 
     def newton_steps(self, obj: Objective, z, thrust_n, grad) -> np.ndarray:
         """Points of the linearised level sets nearest the current gait, projected, ``(k, 4)``.
 
-        One per start: ``z``, ``grad`` ``(k, 4)``, thrust ``(k,)`` N.
+        One per start: ``z``, ``grad`` ``(k, 4)``, thrust ``(k,)`` N. With the kernel, the
+        same statements in C (bit-identical); a non-finite point takes the numpy path,
+        which raises naming it.
         """
+        if self.kernel:
+            z = np.ascontiguousarray(z, dtype=np.float64)
+            k = z.shape[0]
+            out = np.empty((k, 4))
+            if _map_starts.newton(z, np.ascontiguousarray(thrust_n, dtype=np.float64),
+                                  np.ascontiguousarray(grad, dtype=np.float64),
+                                  np.ascontiguousarray(obj.z_current, dtype=np.float64), float(obj.target_n),
+                                  *self._kernel_domain, k, out):
+                return out
+        return self._newton_steps_numpy(obj, z, thrust_n, grad)
+
+    def _newton_steps_numpy(self, obj: Objective, z, thrust_n, grad) -> np.ndarray:
+        """:meth:`newton_steps` in numpy (the path without the kernel)."""
         zc = obj.z_current
         z = np.asarray(z, dtype=float)
         g = np.asarray(grad, dtype=float)
@@ -321,7 +469,8 @@ class ThrustMapSearcher(Searcher):
         y = zc + r[:, None] * g
         py = project_z(y)
         held = np.abs(py - y) > 1e-9
-        part = held.any(axis=1) & ~held.all(axis=1) & ~flat
+        n_held = np.count_nonzero(held, axis=1)
+        part = (n_held > 0) & (n_held < 4) & ~flat  # some coordinates clipped, not all
         if part.any():  # one active-set pass: hold the clipped coordinates, re-solve on the rest
             gf = np.where(held[part], 0.0, g[part])
             gff = np.einsum("ij,ij->i", gf, gf)
@@ -332,24 +481,24 @@ class ThrustMapSearcher(Searcher):
             sub = py[part]
             sub[ok] = py2[ok]
             py[part] = sub
-        py[flat] = z[flat]
+        if flat.any():
+            py[flat] = z[flat]
         return py
 
     def _run(self, obj: Objective, rng: np.random.Generator):
         mp = self.map
         z_map, t_map = self.warm_starts(obj)
-        own = [obj.z_start]
         flip = reversal_flip(obj)
-        if flip is not None:  # a reversal: the pitch flip is a start too, in the same call
-            own.append(flip)
-        own = np.asarray(own)
-        t_own, g_own = mp.interpolate(own)
+        # a reversal: the pitch flip is a start too, in the same call
+        own = obj.z_start[None] if flip is None else np.vstack([obj.z_start, flip])
+        n_own = len(own)
         if obj.w_e == 0.0:
             obj.seed(z_map, t_map)  # the model's own values: no forward call needed
-        _, g_map = mp.interpolate(z_map) if len(z_map) else (None, np.zeros((0, 4)))
         starts = np.vstack([own, z_map])
-        thrust_est = np.concatenate([t_own, t_map])
-        grads = np.vstack([g_own, g_map])
+        # one interpolation for all starts (row by row the same arithmetic as one per
+        # group); the map points keep their own thrust, the others the interpolated one
+        t_est, grads = self._interpolate(starts)
+        thrust_est = np.concatenate([t_est[:n_own], t_map])
         # Call 1: the start (and its flip) and the first Newton step of every start.
         steps = self.newton_steps(obj, starts, thrust_est, grads)
         pts = np.vstack([starts, steps])
@@ -370,15 +519,14 @@ class ThrustMapSearcher(Searcher):
             if not live.any():
                 break
             prev_z, prev_t, cur_z, cur_t = prev_z[live], prev_t[live], cur_z[live], cur_t[live]
-            _, g = mp.interpolate(cur_z)
+            _, g = self._interpolate(cur_z)
             s = cur_z - prev_z
             ss = np.einsum("ij,ij->i", s, s)
             sec = ss > 1e-18  # secant correction: g . s = T(z1) - T(z0)
             corr = ((cur_t - prev_t) - np.einsum("ij,ij->i", g, s)) / np.where(sec, ss, 1.0)
             g = g + np.where(sec, corr, 0.0)[:, None] * s
             nxt = self.newton_steps(obj, cur_z, cur_t, g)
-            scaled = [cur_z + a * (nxt - cur_z) for a in self.step_scales]
-            cand = np.vstack([nxt, project_z(np.vstack(scaled))]) if scaled else nxt
+            cand = np.vstack([nxt, self._scaled_steps(cur_z, nxt)]) if self.step_scales else nxt
             loss_a, thrust_a, _, _, _ = obj.terms(cand)  # ONE call for every live start
             n_iter += 1
             k = int(np.argmin(loss_a))

@@ -1,0 +1,175 @@
+"""The ``map`` searcher's answers on recorded requests: the same as before its speed-ups.
+
+``tests/data/map_reference.npz`` was recorded by ``scripts/record_map_reference.py``
+with the code before the speed-ups (base ``ac42456``): 1200 requests along the chains of
+``scripts/benchmark_inverse.py`` (both request kinds, three weights). Replaying them must
+give the same gaits and losses (1e-6 relative; bit-identical with the same backend) and
+the same evaluation counts.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+REF = Path(__file__).parent / "data" / "map_reference.npz"
+
+
+def _kernel_built() -> bool:
+    from finsim.controllers.inverse import thrust_map
+
+    return thrust_map._map_starts is not None
+
+
+@pytest.fixture(scope="module", params=["default", "numpy"])
+def replay(request):
+    """The recorded requests replayed: by default (the warm-start kernel when built) and
+    with the numpy warm starts (``kernel=False``)."""
+    from finsim.controllers.inverse import make_searcher
+    from finsim.surrogate import resolve_forward_model
+
+    ref = dict(np.load(REF))
+    opts = {"kernel": False} if request.param == "numpy" else {}
+    s = make_searcher("map", resolve_forward_model("lstm", "--model"), **opts)
+    out = [s.search(float(t), c, w, 1 - w) for t, c, w in zip(ref["target_n"], ref["current"], ref["w_t"])]
+    return ref, out
+
+
+def test_map_answers_match_the_recorded_ones(replay):
+    ref, out = replay
+    gait = np.array([r.gait for r in out])
+    np.testing.assert_allclose(gait, ref["gait"], rtol=1e-6, atol=1e-9)
+    for name in ("loss", "thrust_n", "thrust_loss_n", "kinematic_loss", "start_loss"):
+        np.testing.assert_allclose([getattr(r, name) for r in out], ref[name], rtol=1e-6, atol=1e-9,
+                                   err_msg=name)
+    np.testing.assert_array_equal([r.n_evals for r in out], ref["n_evals"])
+    np.testing.assert_array_equal([r.n_calls for r in out], ref["n_calls"])
+    assert max(r.n_calls for r in out) <= 3
+
+
+def test_map_answers_bit_identical_with_the_fused_kernel(replay):
+    from finsim.surrogate import fused
+
+    if not fused.preferred():
+        pytest.skip("recorded with the fused LSTM kernel; another backend rounds differently")
+    ref, out = replay
+    np.testing.assert_array_equal(np.array([r.gait for r in out]), ref["gait"])
+    np.testing.assert_array_equal([r.loss for r in out], ref["loss"])
+
+
+def test_project_z_is_the_gait_functions_composed():
+    from finsim import gait as gait_mod
+    from finsim.controllers.inverse.loss import project_z
+
+    z = np.random.default_rng(3).uniform(-20, 40, size=(500, 4))
+    old = gait_mod.to_normalised(gait_mod.project_motor(gait_mod.from_normalised(z)))
+    np.testing.assert_array_equal(project_z(z), old)
+    bad = z[:2].copy()
+    bad[1, 2] = np.nan
+    with pytest.raises(ValueError, match="is not finite"):
+        project_z(bad)
+
+
+def test_objective_answers_a_row_as_a_fresh_objective_would():
+    """terms() of a row answered in a batch: bit-identical to a fresh evaluation; forget drops it."""
+    from finsim.controllers.inverse.loss import Objective, project_z
+    from finsim.surrogate import resolve_forward_model
+
+    fm = resolve_forward_model("lstm", "--model")
+    cur = np.array([20.0, 25.0, 1.5, 0.1])
+    z = project_z(np.random.default_rng(4).uniform(0, 12, size=(9, 4)))
+    obj = Objective(fm, 0.4, cur, 0.9, 0.1)
+    batch = obj.terms(z)
+    calls = obj.n_calls
+    for i in (0, 4, 8):
+        fresh = Objective(fm, 0.4, cur, 0.9, 0.1)
+        fresh.seed(z[i:i + 1], batch[1][i:i + 1])  # the batch's thrust: the row's arithmetic only
+        want = fresh.terms(z[i:i + 1])
+        got = obj.terms(z[i:i + 1])
+        for a, b in zip(got, want):
+            np.testing.assert_array_equal(a, b)
+    assert obj.n_calls == calls  # answered without a forward call
+    obj.forget(obj.keys(z[:1]))
+    assert obj.n_evals == len(z) - 1
+    obj.terms(z[:1])
+    assert obj.n_evals == len(z) and obj.n_calls == calls + 1
+
+
+def test_warm_start_kernel_chooses_what_the_numpy_passes_choose():
+    """The one-pass kernel and the numpy passes: the same starts, in the same order, on
+    requests from random current gaits (ties in L_k between grid points included) and
+    for all three weights."""
+    if not _kernel_built():
+        pytest.skip("the warm-start kernel finsim.controllers.inverse._map_starts is not built")
+    from finsim.controllers.inverse import make_searcher
+    from finsim.surrogate import resolve_forward_model
+
+    s = make_searcher("map", resolve_forward_model("lstm", "--model"))
+    assert s.kernel
+    rng = np.random.default_rng(8)
+    grid_points = s.map.z[rng.choice(len(s.map.z), 100)]  # current gaits on map points: many ties
+    currents = np.vstack([rng.uniform([0, -35, 0.6, -0.4], [45, 35, 1.9, 0.4], size=(100, 4)),
+                          grid_points * np.array([5.0, 5.0, 0.125, 0.025])])
+    currents[:, 1] = np.where(currents[:, 1] < 0, np.minimum(currents[:, 1], -1e-3), currents[:, 1])
+    from finsim import gait as gait_mod
+
+    currents = gait_mod.from_motor(gait_mod.project_motor(currents))
+    n_near = 0
+    for cur in currents:
+        for wt in (0.9, 0.95, 1.0):
+            obj = s.objective(float(rng.uniform(-1.2, 1.2)), cur, wt, 1 - wt)
+            z_k, t_k = s.warm_starts(obj)
+            z_n, t_n = s._warm_starts_numpy(obj)
+            np.testing.assert_array_equal(z_k, z_n)
+            np.testing.assert_array_equal(t_k, t_n)
+            n_near += len(z_k) > s.n_starts
+    assert n_near > 0  # the nearest thrust-matching start was exercised
+
+
+def test_kernel_option_without_the_kernel_is_a_named_error(monkeypatch):
+    from finsim.controllers.inverse import make_searcher, thrust_map
+    from finsim.surrogate import resolve_forward_model
+
+    monkeypatch.setattr(thrust_map, "_map_starts", None)
+    fm = resolve_forward_model("lstm", "--model")
+    with pytest.raises(ValueError, match="kernel=True needs"):
+        make_searcher("map", fm, kernel=True)
+    assert not make_searcher("map", fm).kernel
+
+
+def test_refinement_kernels_are_the_numpy_statements_bit_for_bit():
+    """The kernel's interpolation and Newton steps against the numpy paths: random points
+    inside and outside the box, clipped, partly clipped and flat steps, both thrust signs."""
+    if not _kernel_built():
+        pytest.skip("the warm-start kernel finsim.controllers.inverse._map_starts is not built")
+    from finsim import gait as gait_mod
+    from finsim.controllers.inverse import make_searcher
+    from finsim.controllers.inverse.loss import project_z
+    from finsim.surrogate import resolve_forward_model
+
+    s = make_searcher("map", resolve_forward_model("lstm", "--model"))
+    rng = np.random.default_rng(9)
+    z = np.vstack([project_z(rng.uniform(-2, 14, size=(400, 4))), s.map.z[rng.choice(len(s.map.z), 100)]])
+    t_k, g_k = s.map.interpolate_kernel(z)
+    t_n, g_n = s.map.interpolate(z)
+    np.testing.assert_array_equal(t_k, t_n)
+    np.testing.assert_array_equal(g_k, g_n)
+    g = g_n * rng.uniform(0.2, 5.0, size=(len(z), 1))
+    g[::7] = 0.0  # flat: the step stays put
+    g[::11, 1:] = 0.0
+    motor = rng.uniform(gait_mod.MOTOR_LOWER, gait_mod.MOTOR_UPPER, size=(20, 4))
+    currents = gait_mod.from_motor(gait_mod.project_motor(motor))
+    for i, cur in enumerate(currents):
+        obj = s.objective(float(rng.uniform(-1.3, 1.3)), cur, 0.95, 0.05)
+        rows = slice(25 * i, 25 * i + 25)
+        thrust = t_n[rows] + rng.normal(0, 0.3, 25)
+        nxt = s.newton_steps(obj, z[rows], thrust, g[rows])
+        np.testing.assert_array_equal(nxt, s._newton_steps_numpy(obj, z[rows], thrust, g[rows]))
+        scaled = s._scaled_steps(z[rows], nxt)
+        s.kernel = False
+        try:
+            np.testing.assert_array_equal(scaled, s._scaled_steps(z[rows], nxt))
+        finally:
+            s.kernel = True
