@@ -70,6 +70,22 @@ class ForwardModelError(ValueError):
     """
 
 
+def non_finite_error(forward_model, name: str, gaits: np.ndarray, out: np.ndarray,
+                     where: str = "") -> ForwardModelError:
+    """The :class:`ForwardModelError` for non-finite outputs ``out`` ``(k,)`` of ``gaits`` ``(k, 4)``.
+
+    Names the model's type and method ``name``, how many of the ``k`` values are NaN or
+    infinite, ``where`` they were asked (e.g. ``" of the thrust map"``) and the first three
+    gaits with their values.
+    """
+    bad = np.flatnonzero(~np.isfinite(out))
+    shown = "; ".join(f"{np.array2string(gaits[i], precision=4)} -> {out[i]}" for i in bad[:3])
+    return ForwardModelError(
+        f"forward model {type(forward_model).__name__}.{name} returned {len(bad)} non-finite "
+        f"value(s) for {len(out)} gait(s){where} ({', '.join(gait_mod.COLUMNS)}): "
+        f"{shown}{' ...' if len(bad) > 3 else ''}")
+
+
 @dataclasses.dataclass(frozen=True)
 class SearchResult:
     """The answer of one inverse search.
@@ -328,11 +344,7 @@ class Objective:
                 cache[k] = (t, p)
 
     def _raise_non_finite(self, name: str, gaits: np.ndarray, out: np.ndarray) -> None:
-        bad = np.flatnonzero(~np.isfinite(out))
-        shown = "; ".join(f"{np.array2string(gaits[i], precision=4)} -> {out[i]}" for i in bad[:3])
-        raise ForwardModelError(
-            f"forward model {type(self.model).__name__}.{name} returned {len(bad)} non-finite "
-            f"value(s) for {len(out)} gait(s) ({', '.join(gait_mod.COLUMNS)}): {shown}{' ...' if len(bad) > 3 else ''}")
+        raise non_finite_error(self.model, name, gaits, out)
 
     def is_cached(self, z) -> np.ndarray:
         """``(k,)`` bool: which normalised points ``(k, 4)`` are already evaluated (free to ask)."""

@@ -46,7 +46,7 @@ from typing import Final
 import numpy as np
 
 from finsim import gait as gait_mod
-from finsim.controllers.inverse.loss import ForwardModelError, Objective, check_choice, has_power
+from finsim.controllers.inverse.loss import Objective, check_choice, has_power, non_finite_error
 
 STARTS: Final = ("grid", "current")  # where a pattern search starts
 _GRID_CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
@@ -83,11 +83,7 @@ class StartGrid:
                 raise ValueError(f"forward_model.{name} returned {out.shape[0]} values for "
                                  f"{len(positive)} gaits")
             if not np.all(np.isfinite(out)):  # a NaN start would steer every search (issue 12)
-                bad = np.flatnonzero(~np.isfinite(out))
-                raise ForwardModelError(
-                    f"forward model {type(forward_model).__name__}.{name} returned {len(bad)} "
-                    f"non-finite value(s) for {len(positive)} gait(s) of the start grid "
-                    f"({', '.join(gait_mod.COLUMNS)}): first {positive[bad[0]]} -> {out[bad[0]]}")
+                raise non_finite_error(forward_model, name, positive, out, " of the start grid")
         flip = positive[:, 1] > 0.0
         negative = positive[flip].copy()
         negative[:, 1] = -negative[:, 1]

@@ -84,7 +84,7 @@ except ImportError:  # numpy 1.26
     from numpy.core import umath as _umath
 
 from finsim.controllers.inverse.base import Searcher, check_positive, reversal_flip
-from finsim.controllers.inverse.loss import ForwardModelError, Objective, has_power, motor_to_positive, project_z
+from finsim.controllers.inverse.loss import Objective, has_power, motor_to_positive, non_finite_error, project_z
 from finsim import gait as gait_mod
 
 _MAP_CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
@@ -147,11 +147,7 @@ class ThrustMap:
         if cached is None:
             t_pos = _batched(forward_model.mean_thrust_n, gaits)
             if not np.all(np.isfinite(t_pos)):  # a NaN map would steer every search (issue 12)
-                bad = np.flatnonzero(~np.isfinite(t_pos))
-                raise ForwardModelError(
-                    f"forward model {type(forward_model).__name__}.mean_thrust_n returned {len(bad)} "
-                    f"non-finite value(s) for {len(gaits)} gait(s) of the thrust map "
-                    f"({', '.join(gait_mod.COLUMNS)}): first {gaits[bad[0]]} -> {t_pos[bad[0]]}")
+                raise non_finite_error(forward_model, "mean_thrust_n", gaits, t_pos, " of the thrust map")
             p_pos = None
             if has_power(forward_model):
                 try:
