@@ -174,6 +174,16 @@ def test_local_sweep_in_process_known_answer(tmp_path, fake_module):
     np.testing.assert_allclose(grid10, 10 * want)
     with pytest.raises(ValueError, match="metric 'nope'"):
         sweep.heatmap_grid(rows, "kp", "kd", metric="nope")
+    # the summary ranks by the chosen metric: a hold error that favours the stiffest kp
+    held = [{**r, "hold_error_m": 1.0 / r["kp"] + r["kd"]} for r in rows]
+    by_hold = sweep.summarise(held, metric="hold_error_m")
+    assert (by_hold[0]["kp"], by_hold[0]["kd"]) == (2.0, 1.0)
+    assert by_hold[0]["hold_error_m"] == pytest.approx(1.5)
+    assert [e["hold_error_m"] for e in by_hold] == sorted(e["hold_error_m"] for e in by_hold)
+    assert list(by_hold[0])[6] == "hold_error_m"  # first of the metric columns
+    md = sweep.write_summary(by_hold, tmp_path / "out", metric="hold_error_m")
+    header = [c.strip() for c in md.splitlines()[2].strip("|").split("|")]
+    assert "settings by mean hold_error_m" in md and "hold_error_m" in header
 
 
 def test_local_processes_match_in_process(tmp_path, fake_module):

@@ -66,9 +66,9 @@ def _run_claimed(args: argparse.Namespace, config, out: Path) -> int:
     wanted = {point_id(p) for p in config.points}
     rows = [r for r in rows if r["id"] in wanted]
     n_err = sum(r["status"] != "ok" for r in rows)
-    table = summarise(rows)
+    table = summarise(rows, metric=config.plot_metric)
     if table:
-        print(write_summary(table, out))
+        print(write_summary(table, out, metric=config.plot_metric))
         plot_heatmap(rows, config.plot_x, config.plot_y, out / HEATMAP_PNG, metric=config.plot_metric)
     print(f"{len(rows)} run(s) in {out / RESULTS_FILE}" + (f", {n_err} failed" if n_err else "")
           + (f"; heatmap {out / HEATMAP_PNG}" if table else ""))

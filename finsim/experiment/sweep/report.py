@@ -13,15 +13,18 @@ import numpy as np
 
 from finsim.experiment.sweep.config import AXES, GAIN_UNITS, LOSS_KEY, SUMMARY_CSV, SUMMARY_MD
 
-def summarise(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
-    """Mean losses per setting (gains, searcher, w_t) over seeds, best (lowest) first.
+def summarise(rows: Sequence[Mapping[str, Any]], metric: str = LOSS_KEY) -> list[dict[str, Any]]:
+    """Mean metrics per setting (gains, searcher, w_t) over seeds, ranked by ``metric``.
 
-    Only ``status == "ok"`` rows count. Each entry: kp, ki, kd, searcher, w_t,
-    ``n_seeds``, and the mean of every numeric metric (``overall_loss`` first).
+    Only ``status == "ok"`` rows with a value of ``metric`` count. Each entry: kp, ki, kd,
+    searcher, w_t, ``n_seeds``, and the mean of every numeric metric (``metric`` first,
+    then ``overall_loss``). Lowest ``metric`` first: the sweep's metrics are losses,
+    errors and stall fractions, where lower is better (the config's ``[plot] metric``,
+    default ``overall_loss``).
     """
     groups: dict[tuple, list[Mapping[str, Any]]] = {}
     for r in rows:
-        if r.get("status") != "ok" or r.get(LOSS_KEY) is None:
+        if r.get("status") != "ok" or r.get(metric) is None:
             continue
         key = tuple(r[a] for a in AXES if a != "seed")
         groups.setdefault(key, []).append(r)
@@ -33,12 +36,12 @@ def summarise(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
         metrics = sorted({k for m in members for k, v in m.items()
                           if k not in skip and isinstance(v, (int, float))
                           and not isinstance(v, bool)})
-        metrics.sort(key=lambda k: k != LOSS_KEY)
+        metrics.sort(key=lambda k: (k != metric, k != LOSS_KEY))
         for k in metrics:
             vals = [m[k] for m in members if isinstance(m.get(k), (int, float))]
             entry[k] = float(np.mean(vals)) if vals else None
         table.append(entry)
-    table.sort(key=lambda e: (e[LOSS_KEY], e["kp"], e["ki"], e["kd"], e["searcher"], e["w_t"]))
+    table.sort(key=lambda e: (e[metric], e["kp"], e["ki"], e["kd"], e["searcher"], e["w_t"]))
     return table
 
 
@@ -48,8 +51,13 @@ def _fmt(v) -> str:
     return str(v)
 
 
-def write_summary(table: Sequence[Mapping[str, Any]], out: Path, n_best: int = 10) -> str:
-    """Write ``summary.csv`` (all) and ``summary.md`` (the best ``n_best``); return the md."""
+def write_summary(table: Sequence[Mapping[str, Any]], out: Path, n_best: int = 10,
+                  metric: str = LOSS_KEY) -> str:
+    """Write ``summary.csv`` (all) and ``summary.md`` (the best ``n_best``); return the md.
+
+    ``table`` as :func:`summarise` ranked it, by ``metric`` (named in the md's heading and
+    always one of its columns).
+    """
     import csv
 
     columns = list(dict.fromkeys(k for e in table for k in e))
@@ -59,9 +67,9 @@ def write_summary(table: Sequence[Mapping[str, Any]], out: Path, n_best: int = 1
         for e in table:
             w.writerow(e)
     head = [c for c in columns if c in ("kp", "ki", "kd", "searcher", "w_t", "n_seeds")
-            or "loss" in c]
+            or "loss" in c or c == metric]
     labels = [f"{c} ({GAIN_UNITS[c]})" if c in GAIN_UNITS else c for c in head]
-    lines = [f"Best {min(n_best, len(table))} of {len(table)} settings by mean {LOSS_KEY} "
+    lines = [f"Best {min(n_best, len(table))} of {len(table)} settings by mean {metric} "
              "over seeds:", "", "| " + " | ".join(labels) + " |",
              "|" + "---|" * len(head)]
     for e in table[:n_best]:
