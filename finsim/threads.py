@@ -53,14 +53,15 @@ def one_torch_thread() -> None:
 
 @contextlib.contextmanager
 def torch_threads(n: int | None):
-    """Run a block with ``n`` torch threads (None or 0: leave the count alone)."""
+    """Run a block with ``n`` torch threads (None or 0, or the count already set: leave it alone)."""
     import torch
 
     prev = torch.get_num_threads()
-    if n:
+    change = bool(n) and int(n) != prev
+    if change:
         torch.set_num_threads(int(n))
     try:
         yield
     finally:
-        if n:
+        if change:
             torch.set_num_threads(prev)

@@ -141,3 +141,26 @@ def test_onnx_sessions_do_not_spin_and_use_one_thread_unless_asked(model):
         assert opts.inter_op_num_threads == 1
         assert opts.get_session_config_entry("session.intra_op.allow_spinning") == "0"
         assert opts.get_session_config_entry("session.inter_op.allow_spinning") == "0"
+
+
+@pytest.mark.parametrize("backend", ["lean", "torch"])
+def test_a_call_runs_on_its_thread_count_and_restores_the_callers(model, backend, monkeypatch):
+    seen = []
+    if backend == "lean":
+        lean = model.lean
+        monkeypatch.setattr(model, "lean", lambda *a: (seen.append(torch.get_num_threads()), lean(*a))[1])
+    else:
+        raw = model.raw
+        monkeypatch.setattr(model, "raw", lambda *a: (seen.append(torch.get_num_threads()), raw(*a))[1])
+    prev = torch.get_num_threads()
+    try:
+        torch.set_num_threads(2)
+        monkeypatch.setattr(model, "backend", backend)
+        monkeypatch.setattr(model, "threads", 1)
+        model.thrust_history_n(gait_mod.experimental_grid()[:3])
+        assert seen == [1] and torch.get_num_threads() == 2
+        monkeypatch.setattr(model, "threads", None)  # None: the caller's count, untouched
+        model.thrust_history_n(gait_mod.experimental_grid()[:3])
+        assert seen == [1, 2] and torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(prev)

@@ -54,6 +54,7 @@ from finsim.surrogate import checkpoint as ckpt_mod
 from finsim.surrogate import fused as fused_mod
 from finsim.surrogate.data import ZScore
 from finsim.surrogate.models import DNNThrust, LSTMThrust
+from finsim.threads import torch_threads
 
 BACKENDS: Final = ("auto", "lean", "torch", "onnx", "fused")
 ONNX_BELOW: Final = 100  # "auto" uses onnxruntime for batches smaller than this (folded graph: equal to lean near 100)
@@ -465,28 +466,17 @@ class LSTMForwardModel(_FastFold, SymmetricForwardModel):
         if backend == "auto":
             backend = "onnx" if len(gaits) < self._use_onnx_below else "lean"
         if backend == "lean":
-            prev = torch.get_num_threads()
-            if self.threads is not None and prev != self.threads:
-                torch.set_num_threads(self.threads)
-            try:
+            with torch_threads(self.threads):
                 return self.lean(gaits, stroke, pitch, mean_only)
-            finally:
-                if self.threads is not None and prev != self.threads:
-                    torch.set_num_threads(prev)
         if backend == "onnx" and mean_only:
             return self._onnx_mean(gaits, stroke, pitch)
         if backend == "onnx":
             ang = np.stack([stroke, pitch], axis=-1).astype(np.float32)
             out = self._session().run(None, {"static": gaits.astype(np.float32), "angles": ang})[0]
         else:
-            prev = torch.get_num_threads()
-            torch.set_num_threads(self.threads or prev)
-            try:
-                with torch.inference_mode():
-                    out = self.raw(torch.from_numpy(gaits.astype(np.float32)),
-                                   torch.from_numpy(np.stack([stroke, pitch], -1).astype(np.float32))).numpy()
-            finally:
-                torch.set_num_threads(prev)
+            with torch_threads(self.threads), torch.inference_mode():
+                out = self.raw(torch.from_numpy(gaits.astype(np.float32)),
+                               torch.from_numpy(np.stack([stroke, pitch], -1).astype(np.float32))).numpy()
         out = out.astype(float)
         return out.mean(axis=1) if mean_only else out
 
