@@ -457,6 +457,22 @@ def test_weights_that_are_not_numbers_name_the_flag(tmp_path, capsys):
     assert "--weights 'abc'" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("text, match", [("0.9,abc", r"'abc' is not a number"), ("1.5", r"w_t = 1\.5 is outside \[0, 1\]"),
+                                         ("nan", r"w_t = nan is outside"), (" , ", r"expected comma-separated numbers")])
+def test_closed_loop_and_synthetic_read_weights_alike(tmp_path, capsys, text, match):
+    import re
+
+    from finsim.cli.args import parse_weights
+
+    assert parse_weights("0.9, 0.95,1") == (0.9, 0.95, 1.0)
+    for argv, name in ((CL, "--weights"), (SYN, "weights (--weights or --config)")):
+        out = tmp_path / argv[0]
+        assert cli.main(argv + ["--out", str(out), "--weights", text]) == 2
+        err = capsys.readouterr().err
+        assert name in err and re.search(match, err), err
+        assert not out.exists()  # refused before the output folder is claimed
+
+
 @pytest.mark.parametrize("bad", [True, 2.5, "3", 10**12])
 def test_api_counts_are_strict_integers_with_bounds(tmp_path, bad):
     from finsim.experiment.config import ClosedLoopConfig

@@ -4,7 +4,8 @@ Part of the CLI shell, not of the data flow: :func:`add_seed_argument`,
 :func:`add_out_argument`, :func:`add_config_argument` add the common ``--seed``,
 ``--out`` and ``--config`` flags with the same names, types and help text in every
 subcommand; :func:`add_searchers_argument`, :func:`add_plant_argument` and
-:func:`parse_names` make ``--searchers`` and ``--plant`` read the same everywhere.
+:func:`parse_names` make ``--searchers`` and ``--plant`` read the same everywhere, and
+:func:`parse_weights` ``--weights``.
 
 Help text convention: every flag has help; a flag with a physical quantity says its
 unit in the help (``"duration of the clip, s"``) and, where it has one, the unit is
@@ -110,6 +111,29 @@ def default_workers(memory_per_worker_gb: float = WORKER_MEMORY_GB) -> int:
 def parse_names(text: str) -> tuple[str, ...]:
     """``"mc, gps"`` -> ``("mc", "gps")``: comma-separated names, blanks dropped."""
     return tuple(t.strip() for t in str(text).split(",") if t.strip())
+
+
+def parse_weights(text: str, name: str = "--weights") -> tuple[float, ...]:
+    """``"0.9, 1"`` -> ``(0.9, 1.0)``: comma-separated thrust weights ``w_t``, each in [0, 1].
+
+    Raises:
+      ValueError: naming ``name`` and the value: an empty list, a word that is not a
+        number, or a weight outside [0, 1].
+    """
+    items = parse_names(text)
+    if not items:
+        raise ValueError(f"{name} {text!r}: expected comma-separated numbers in [0, 1]")
+    weights = []
+    for w in items:
+        try:
+            wt = float(w)
+        except ValueError:
+            raise ValueError(f"{name} {text!r}: {w!r} is not a number; expected comma-separated "
+                             "numbers in [0, 1]") from None
+        if not 0.0 <= wt <= 1.0:  # also rejects nan
+            raise ValueError(f"{name} {text!r}: w_t = {wt:g} is outside [0, 1]")
+        weights.append(wt)
+    return tuple(weights)
 
 
 def check_workers(workers: int) -> int:

@@ -41,10 +41,7 @@ def config_from_args(args: argparse.Namespace) -> ClosedLoopConfig:
     if args.searchers is not None:
         changes["searchers"] = args_mod.parse_names(args.searchers)
     if args.weights is not None:
-        try:
-            changes["weights"] = tuple(float(w) for w in args.weights.split(",") if w.strip())
-        except ValueError:
-            raise ValueError(f"--weights {args.weights!r}: must be comma-separated numbers in [0, 1]") from None
+        changes["weights"] = args_mod.parse_weights(args.weights)
     if args.plant is not None:
         changes["plant"] = args.plant
     if args.targets is not None:

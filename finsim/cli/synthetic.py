@@ -77,15 +77,7 @@ def run(args: argparse.Namespace) -> int:
     for n in names:
         if n not in SEARCHERS:
             raise ValueError(f"searchers (--searchers or --config): unknown searcher {n!r}; choose from {', '.join(SEARCHERS)}")
-    weights = []
-    for w in _parse_list(args.weights, "weights (--weights or --config)"):
-        try:
-            wt = float(w)
-        except ValueError as exc:
-            raise ValueError(f"weights (--weights or --config): {w!r} is not a number") from exc
-        if not 0.0 <= wt <= 1.0:
-            raise ValueError(f"weights (--weights or --config): w_t = {wt:g} is outside [0, 1]")
-        weights.append(wt)
+    weights = list(args_mod.parse_weights(args.weights, "weights (--weights or --config)"))
     if args.n_requests < 1:
         raise ValueError(f"--n-requests = {args.n_requests}; expected >= 1")
     if args.threads < 1:
