@@ -164,3 +164,24 @@ def test_a_call_runs_on_its_thread_count_and_restores_the_callers(model, backend
         assert seen == [1, 2] and torch.get_num_threads() == 2
     finally:
         torch.set_num_threads(prev)
+
+
+def test_backends_share_one_onnx_export_but_not_a_fingerprint(monkeypatch):
+    pytest.importorskip("onnxruntime")
+    a = untrained_model()
+    b = infer.LSTMForwardModel(a.module, a.zscore, backend="onnx")
+    assert a.network_fingerprint() == b.network_fingerprint()
+    assert a.fingerprint() != b.fingerprint()  # answers may round differently: other caches keep apart
+    exports = []
+    real = infer.onnx_bytes
+    monkeypatch.setattr(infer, "onnx_bytes", lambda raw, *k: (exports.append(1), real(raw, *k))[1])
+    monkeypatch.setattr(infer, "_ONNX_BYTES", {})
+    a._session()
+    b._session()
+    assert exports == [1]
+    # another network: its own export
+    other = untrained_model()
+    with torch.no_grad():
+        next(other.module.parameters()).add_(1e-3)
+    other._network_fingerprint = None
+    assert other.network_fingerprint() != a.network_fingerprint()

@@ -289,7 +289,7 @@ def folded_mean_onnx_bytes(folded: FoldedMeanLSTM, opset: int = 17) -> bytes:
     return buf.getvalue()
 
 
-_ONNX_BYTES: dict[tuple, bytes] = {}  # (graph, LSTMForwardModel.fingerprint()) -> exported ONNX
+_ONNX_BYTES: dict[tuple, bytes] = {}  # (graph, LSTMForwardModel.network_fingerprint()) -> exported ONNX
 
 
 def onnx_bytes(raw: RawLSTM, opset: int = 17) -> bytes:
@@ -360,6 +360,7 @@ class LSTMForwardModel(_FastFold, SymmetricForwardModel):
         self.threads = None if threads is None else int(threads)
         self._ort = None
         self._fingerprint = None
+        self._network_fingerprint = None
         self._ort_mean = None  # (session, {batch: (x, out, io_binding)}) of FoldedMeanLSTM
         self._use_onnx_below = ONNX_BELOW if (backend == "auto" and onnxruntime_available()) else 0
         use_fused = backend == "fused" or (backend == "auto" and fused_mod.preferred())
@@ -381,7 +382,7 @@ class LSTMForwardModel(_FastFold, SymmetricForwardModel):
     def _session(self):
         """onnxruntime session of the exported :class:`RawLSTM` (thrust histories)."""
         if self._ort is None:
-            key = ("raw", self.fingerprint())
+            key = ("raw", self.network_fingerprint())
             if key not in _ONNX_BYTES:  # torch.onnx.export takes ~1-2 s: once per process and network
                 _ONNX_BYTES[key] = onnx_bytes(self.raw)
             self._ort = self._new_session(_ONNX_BYTES[key])
@@ -398,16 +399,30 @@ class LSTMForwardModel(_FastFold, SymmetricForwardModel):
             import hashlib
 
             h = hashlib.sha256(f"LSTMForwardModel/{self.backend}/fused={self._fused is not None}".encode())
+            h.update(self.network_fingerprint().encode())
+            h.update(np.ascontiguousarray(self.angles._s50, dtype=np.float64).tobytes())
+            h.update(np.ascontiguousarray(self.angles._p, dtype=np.float64).tobytes())
+            self._fingerprint = h.hexdigest()
+        return self._fingerprint
+
+    def network_fingerprint(self) -> str:
+        """sha256 of the network and its z-scores only: what an exported graph depends on.
+
+        Keys the ONNX export (:data:`_ONNX_BYTES`), so models that differ only in their
+        backend share one export (``torch.onnx.export`` takes ~1-2 s).
+        """
+        if self._network_fingerprint is None:
+            import hashlib
+
+            h = hashlib.sha256(b"LSTMForwardModel/network")
             for name, t in sorted(self.module.state_dict().items()):
                 h.update(name.encode())
                 h.update(t.detach().cpu().numpy().astype(np.float32).tobytes())
             for v in (self.zscore.input_mean, self.zscore.input_std, self.zscore.target_mean,
                       self.zscore.target_std):
                 h.update(np.asarray(v, dtype=np.float64).tobytes())
-            h.update(np.ascontiguousarray(self.angles._s50, dtype=np.float64).tobytes())
-            h.update(np.ascontiguousarray(self.angles._p, dtype=np.float64).tobytes())
-            self._fingerprint = h.hexdigest()
-        return self._fingerprint
+            self._network_fingerprint = h.hexdigest()
+        return self._network_fingerprint
 
     def warm_up(self) -> "LSTMForwardModel":
         """Build every lazily built part now (ONNX sessions, kernel buffers); returns self.
