@@ -79,3 +79,7 @@ def test_pattern_start_reaches_hjps_and_gps_only_and_a_bad_one_is_named():
     assert s.start == "current" and s.grid is None
     with pytest.raises(ValueError, match=r"ClosedLoopConfig.pattern_start = 'local': unknown; choose from"):
         cl.ClosedLoopConfig(pattern_start="local")
+    # the name-valued options have fields of their own; searcher_options says which
+    for key, field in (("start", "pattern_start"), ("reversal", "reversal_pricing")):
+        with pytest.raises(ValueError, match=f"gps.{key} = 'current': set {field} instead"):
+            cl.config_from_dict({"searcher_options": {"gps": {key: "current"}}})

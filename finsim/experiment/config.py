@@ -35,6 +35,9 @@ def known_searchers() -> tuple[str, ...]:
     return tuple(SEARCHERS)
 
 
+# Searcher options whose values are names; the closed loop sets them through its own fields.
+_STR_OPTION_KEYS = {"start": "pattern_start", "reversal": "reversal_pricing"}
+
 @dataclasses.dataclass(frozen=True)
 class ClosedLoopConfig:
     """Everything one closed-loop experiment needs; frozen, picklable, validated.
@@ -188,6 +191,9 @@ class ClosedLoopConfig:
             if key not in option_names(name):  # raises for an unknown searcher
                 raise ValueError(f"ClosedLoopConfig.searcher_options: {name}: unknown option "
                                  f"{key!r}; allowed: {', '.join(sorted(option_names(name)))}")
+            if key in _STR_OPTION_KEYS:  # string options have config fields of their own
+                raise ValueError(f"ClosedLoopConfig.searcher_options: {name}.{key} = {value!r}: "
+                                 f"set {_STR_OPTION_KEYS[key]} instead (for every searcher that has it)")
             if not (is_number(value) and math.isfinite(value)):
                 raise ValueError(f"ClosedLoopConfig.searcher_options: {name}.{key} = {value!r}: "
                                  "must be a finite number")
