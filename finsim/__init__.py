@@ -22,9 +22,23 @@ __version__ = "0.1.0"  # the one version source (pyproject.toml reads it: dynami
 # layout); an installed finsim ships them as finsim.controllers (pyproject.toml's
 # package-dir), and so does an editable install. A source checkout run with
 # PYTHONPATH=<repo> has neither: this finder maps finsim.controllers onto the top-level
-# folder, and only when that folder sits beside the package, so the name is the same
-# however finsim is run.
-_SOURCE_CONTROLLERS = Path(__file__).resolve().parent.parent / "controllers"
+# folder, and only in a source checkout: the folder beside the package, no controllers
+# inside it (an installed finsim has finsim/controllers), and the checkout's
+# pyproject.toml beside both (so a foreign top-level ``controllers`` package in
+# site-packages is never taken for ours).
+_PACKAGE_DIR = Path(__file__).resolve().parent
+_SOURCE_CONTROLLERS = _PACKAGE_DIR.parent / "controllers"
+
+
+def _is_source_checkout() -> bool:
+    """True when this finsim runs from its repository (``<repo>/finsim``, ``<repo>/controllers``)."""
+    if (_PACKAGE_DIR / "controllers").exists() or not (_SOURCE_CONTROLLERS / "__init__.py").is_file():
+        return False
+    try:
+        text = (_PACKAGE_DIR.parent / "pyproject.toml").read_text(encoding="utf-8")
+    except OSError:
+        return False
+    return 'name = "finsim"' in text
 
 
 class _SourceTreeFinder(importlib.abc.MetaPathFinder):
@@ -38,8 +52,7 @@ class _SourceTreeFinder(importlib.abc.MetaPathFinder):
             submodule_search_locations=[str(_SOURCE_CONTROLLERS)])
 
 
-if (_SOURCE_CONTROLLERS / "__init__.py").is_file() and not any(
-        isinstance(f, _SourceTreeFinder) for f in sys.meta_path):
+if _is_source_checkout() and not any(isinstance(f, _SourceTreeFinder) for f in sys.meta_path):
     # First, before an editable install's finder: a second checkout of the same project
     # (a git worktree) run with PYTHONPATH=<it> must import its own controllers, not the
     # ones of the checkout the virtual environment was installed from.

@@ -66,3 +66,24 @@ def test_source_checkout_imports_its_own_controllers():
     if not (repo / "controllers" / "__init__.py").is_file():
         pytest.skip("an installed finsim: controllers ship inside the package")
     assert Path(finsim.controllers.__file__).resolve() == repo / "controllers" / "__init__.py"
+
+
+def test_an_installed_finsim_ignores_a_foreign_top_level_controllers(tmp_path):
+    """In site-packages a top-level ``controllers`` of another package is not finsim's."""
+    import shutil
+    import subprocess
+    import sys
+
+    site = tmp_path / "site"
+    pkg = site / "finsim"
+    (pkg / "controllers").mkdir(parents=True)
+    for name in ("__init__.py", "threads.py"):
+        shutil.copy(REPO / "finsim" / name, pkg / name)
+    (pkg / "controllers" / "__init__.py").write_text("WHO = 'finsim'\n")
+    (site / "controllers").mkdir()
+    (site / "controllers" / "__init__.py").write_text("WHO = 'foreign'\n")
+    code = "import finsim, finsim.controllers as c; print(finsim.__file__); print(c.WHO)"
+    out = subprocess.run([sys.executable, "-S", "-c", code], capture_output=True, text=True,
+                         env={"PYTHONPATH": str(site), "PATH": "/usr/bin:/bin"}, cwd=tmp_path,
+                         check=True).stdout.split()
+    assert out == [str(pkg / "__init__.py"), "finsim"]
