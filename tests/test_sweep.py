@@ -182,6 +182,13 @@ def test_local_sweep_in_process_known_answer(tmp_path, fake_module):
     assert [e["hold_error_m"] for e in by_hold] == sorted(e["hold_error_m"] for e in by_hold)
     assert list(by_hold[0])[6] == "hold_error_m"  # first of the metric columns
     md = sweep.write_summary(by_hold, tmp_path / "out", metric="hold_error_m")
+    # a metric no run has is named with the ones they have; a bookkeeping number ranks too
+    with pytest.raises(ValueError, match=r"\[plot\] metric = 'hold_eror_m': no successful run.*overall_loss"):
+        sweep.summarise(held, metric="hold_eror_m")
+    with pytest.raises(ValueError, match="metric = 'status'"):
+        sweep.summarise(held, metric="status")
+    timed = [{**r, "run_s": r["kp"]} for r in held]
+    assert sweep.summarise(timed, metric="run_s")[0]["kp"] == 0.5
     header = [c.strip() for c in md.splitlines()[2].strip("|").split("|")]
     assert "settings by mean hold_error_m" in md and "hold_error_m" in header
 

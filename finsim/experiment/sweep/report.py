@@ -22,13 +22,19 @@ def summarise(rows: Sequence[Mapping[str, Any]], metric: str = LOSS_KEY) -> list
     errors and stall fractions, where lower is better (the config's ``[plot] metric``,
     default ``overall_loss``).
     """
+    def number(v) -> bool:
+        return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+    ok = [r for r in rows if r.get("status") == "ok"]
     groups: dict[tuple, list[Mapping[str, Any]]] = {}
-    for r in rows:
-        if r.get("status") != "ok" or r.get(metric) is None:
-            continue
-        key = tuple(r[a] for a in AXES if a != "seed")
-        groups.setdefault(key, []).append(r)
-    skip = set(AXES) | {"id", "status", "run_s", "error", "traceback"}
+    for r in ok:
+        if number(r.get(metric)):
+            groups.setdefault(tuple(r[a] for a in AXES if a != "seed"), []).append(r)
+    if ok and not groups:
+        known = sorted({k for r in ok for k, v in r.items() if number(v) and k not in AXES})
+        raise ValueError(f"[plot] metric = {metric!r}: no successful run has a number for it; "
+                         f"the runs have {', '.join(known)}")
+    skip = (set(AXES) | {"id", "status", "run_s", "error", "traceback"}) - {metric}
     table = []
     for key, members in groups.items():
         entry = dict(zip([a for a in AXES if a != "seed"], key))
