@@ -20,7 +20,9 @@ Model, state ``x = [position_m, velocity_m_s]``, one step of ``dt`` s between sa
   noise standard deviation, ``position_noise_m``.
 
 The filter runs at the sensor rate over the samples of each cycle
-(:meth:`PositionKalman.update_samples`). With ``q`` fixed and a fixed sample period the
+(:meth:`PositionKalman.update_samples`, or :meth:`PositionKalman.update_samples_with_thrust`
+where the input is the applied thrust minus the drag at the current velocity estimate:
+the closed loop's path). With ``q`` fixed and a fixed sample period the
 gain converges to the steady-state gain of the discrete algebraic Riccati equation
 (tested against ``scipy.linalg.solve_discrete_are``); with ``q = 0`` the estimate is the
 least-squares straight-line fit of the samples (tested).
@@ -121,7 +123,9 @@ class PositionKalman:
         self._k = self._y = self._s = None
         self._synced = False
         self.time_s = 0.0
-        self.use_kernel = True  # False: the Python path of update_samples_with_thrust (tests compare)
+        # True / False: the C loop / the Python path of update_samples_with_thrust (tests
+        # compare); "unchecked": the C loop without the first-use agreement check (that check)
+        self.use_kernel: bool | str = True
         self._models: dict[float, tuple] = {}
         self.reset(0.0, 0.0)
 
@@ -192,7 +196,13 @@ class PositionKalman:
 
     @property
     def kf(self) -> KalmanFilter:
-        """The ``filterpy.kalman.KalmanFilter`` holding the estimate (``x``, ``P``, ``K``, ``y``, ``S``)."""
+        """The ``filterpy.kalman.KalmanFilter`` holding the estimate (``x``, ``P``, ``K``, ``y``, ``S``).
+
+        A snapshot to read: the filter keeps its state in floats between reads and writes
+        it here when read, so assignments to this object's ``x``, ``P`` or ``R`` do not
+        reach the filter (set the state with :meth:`reset`, the noise with
+        :class:`KalmanConfig`).
+        """
         kf = self._kf
         if not self._synced:
             kf.x = np.array([[self._x[0]], [self._x[1]]])
@@ -310,6 +320,8 @@ class PositionKalman:
         global _KERNEL_AGREES
         if _kalman is None or not self.use_kernel or self._kf._alpha_sq != 1.0:
             return False
+        if self.use_kernel == "unchecked":
+            return True
         if _KERNEL_AGREES is None:
             _KERNEL_AGREES = _kernel_agrees()
         return _KERNEL_AGREES
@@ -348,16 +360,11 @@ def _kernel_agrees() -> bool:
     times = np.cumsum(rng.uniform(0.002, 0.05, 64))
     readings = rng.normal(0.0, 0.3, 64)
     out = []
-    for use in (True, False):
+    for use in ("unchecked", False):  # the C loop itself (not this check again), then Python
         kf = PositionKalman(KalmanConfig(position_noise_m=0.03, accel_noise_psd_m2_s3=0.2))
         kf.reset(0.1, 0.0, velocity_m_s=0.05)
         kf.use_kernel = use
-        global _KERNEL_AGREES
-        saved, _KERNEL_AGREES = _KERNEL_AGREES, True  # the kernel itself, not this check again
-        try:
-            for i in range(0, 64, 16):
-                kf.update_samples_with_thrust(times[i:i + 16], readings[i:i + 16], 0.4, 7.7, 0.05, 1.767)
-        finally:
-            _KERNEL_AGREES = saved
+        for i in range(0, 64, 16):
+            kf.update_samples_with_thrust(times[i:i + 16], readings[i:i + 16], 0.4, 7.7, 0.05, 1.767)
         out.append((kf._x, kf._P.tobytes(), kf._k, kf._y, kf._s))
     return out[0] == out[1]

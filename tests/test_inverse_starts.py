@@ -102,3 +102,25 @@ def test_recorded_stalls_are_left_with_the_grid_start(lstm, name, current, targe
     assert abs(local.thrust_n) < 0.1  # the stall: a large request answered by ~no thrust
     assert grid.thrust_n > 0.6 and grid.loss < local.loss
     assert np.all(gait_mod.is_attainable(grid.gait[None]))
+
+
+def test_grid_power_is_evaluated_at_its_first_use_and_a_failing_power_model_is_tolerated():
+    model = SurfaceModel(with_power=True)
+    grid = StartGrid(model)
+    n_grid = len(model.batches)
+    assert n_grid == 1  # thrust only: no power until a request weighs efficiency
+    s = make_searcher("gps", model)
+    s.search(0.8, np.array([30.0, 20.0, 1.25, 0.0]), 0.9, 0.1)
+    assert not s.grid._power_tried  # w_e = 0: the power was never asked
+    r = s.search(0.8, np.array([30.0, 20.0, 1.25, 0.0]), 0.8, 0.1, 0.1)
+    assert s.grid.power_w is not None and s.grid.power_w.shape == s.grid.thrust_n.shape
+    assert not s.grid.z.flags.writeable and not s.grid.thrust_n.flags.writeable
+    assert np.isfinite(r.loss) and r.efficiency_loss > 0
+
+    class BadPower(SurfaceModel):
+        def mean_power_w(self, gaits):
+            raise ValueError("no power model for these gaits")
+
+    bad = StartGrid(BadPower())
+    assert bad.power_w is None  # declared but unavailable: ranked without L_e, as the map does
+    assert grid is not bad

@@ -41,8 +41,9 @@ class Searcher:
     Subclasses implement ``_run(objective, rng) -> (z_best (4,), n_iterations)`` in
     normalised motor space (see :class:`finsim.controllers.inverse.loss.Objective`: one box for
     both thrust signs, the pitch sign carrying the sign); the base validates the inputs
-    and guarantees that the answer is never worse than the start (the projected current
-    motor command), which is always evaluated.
+    and guarantees that the answer is never worse than the start (``obj.z_start`` after
+    :meth:`choose_start`: the projected current motor command, its pitch flip, or for the
+    pattern searches a grid gait), which is always evaluated.
 
     Common options (keyword arguments of ``make_searcher``):
       max_evals: evaluation budget per search (distinct gaits), int > 0.

@@ -101,7 +101,7 @@ class SearchResult:
     efficiency_loss: float  # L_e (0.0 when w_e = 0 and no power was evaluated)
     n_evals: int  # distinct gaits evaluated by the forward model
     n_calls: int  # batched forward-model calls (mean_thrust_n and mean_power_w)
-    start_loss: float  # loss of the search's start (the projected current gait)
+    start_loss: float  # loss of the search's start (Objective.z_start: see the module docstring)
     searcher: str  # name of the searcher that produced it
     n_iterations: int = 0  # searcher-specific iteration count (polls, generations, ...)
 
@@ -241,7 +241,8 @@ class Objective:
 
     Attributes used by the searchers: ``target_n`` (the target, N, signed: the motor box
     holds both signs), ``z_current`` (the actual current command, normalised, may be
-    outside the domain) and ``z_start`` (its projection).
+    outside the domain) and ``z_start`` (its projection, which a searcher may move to a
+    better start before it searches).
     """
 
     def __init__(self, forward_model, target_thrust_n, current_gait, w_t, w_k, w_e=0.0,

@@ -125,7 +125,7 @@ class PatternSearcher(Searcher):
     ``"current"``: the current command, or its flip on a reversal where that is
     better, the paper read as local), plus the common options (``max_evals`` default
     400). With ``start = "grid"`` the grid's thrusts are evaluated at construction (one
-    batched call of 720 gaits, kept per forward model).
+    batched call of the 708 distinct projected grid gaits, kept per forward model).
     """
 
     name = "hjps"

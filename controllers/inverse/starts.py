@@ -28,7 +28,8 @@ gait) among
   trained on.
 
 The grid's thrusts are the forward model's own values, evaluated once per model (one
-batched call at construction, kept per model object). A grid start enters the search's
+batched call at construction, kept per model object; its power only when a request with
+``w_e > 0`` first needs it). A grid start enters the search's
 evaluation cache with that value (:meth:`Objective.seed`), so it costs no evaluation:
 the one call before the search evaluates only the current command and, on a reversal,
 its flip (with ``w_e > 0`` the chosen grid point is evaluated in that call too). The
@@ -46,7 +47,7 @@ from typing import Final
 import numpy as np
 
 from finsim import gait as gait_mod
-from finsim.controllers.inverse.loss import Objective, check_choice, has_power, non_finite_error
+from finsim.controllers.inverse.loss import ForwardModelError, Objective, check_choice, has_power, non_finite_error
 
 STARTS: Final = ("grid", "current")  # where a pattern search starts
 _GRID_CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
@@ -60,41 +61,60 @@ def check_start(start, name: str = "start") -> str:
 class StartGrid:
     """The paper's experimental gaits as normalised motor commands of both signs, with thrust.
 
-    Attributes:
+    Attributes (read-only arrays, shared by every search on the model):
       z: ``(m, 4)`` distinct normalised motor commands in the domain (the 864 gaits
         projected, then their pitch flips; zero-pitch gaits once).
       thrust_n: ``(m,)`` signed thrust of each command, N (the forward model's value of
         its positive twin, negated for negative pitch: the paper's symmetry).
-      power_w: ``(m,)`` power, W, or None for a model without ``mean_power_w``.
+      power_w: ``(m,)`` power, W, or None (a model without ``mean_power_w``, or one whose
+        ``mean_power_w`` raises ``ValueError``); evaluated at its first use, a request
+        with ``w_e > 0``.
       z_sq: ``(m,)`` ``|z|^2``, for the kinematic loss by one matrix-vector product.
     """
 
     def __init__(self, forward_model):
         positive = gait_mod.project_motor(gait_mod.experimental_grid())
-        positive = np.unique(np.round(positive, 12), axis=0)  # projection merges some
-        thrust = np.asarray(forward_model.mean_thrust_n(positive), dtype=float).reshape(-1)
-        power = None
-        if has_power(forward_model):
-            power = np.asarray(forward_model.mean_power_w(positive), dtype=float).reshape(-1)
-        for name, out in (("mean_thrust_n", thrust), ("mean_power_w", power)):
-            if out is None:
-                continue
-            if out.shape[0] != len(positive):
-                raise ValueError(f"forward_model.{name} returned {out.shape[0]} values for "
-                                 f"{len(positive)} gaits")
-            if not np.all(np.isfinite(out)):  # a NaN start would steer every search (issue 12)
-                raise non_finite_error(forward_model, name, positive, out, " of the start grid")
-        flip = positive[:, 1] > 0.0
-        negative = positive[flip].copy()
+        self._positive = np.unique(np.round(positive, 12), axis=0)  # projection merges some
+        self._flip = self._positive[:, 1] > 0.0
+        self._model = weakref.ref(forward_model)  # the grid is cached per model: no cycle
+        self._power_w: np.ndarray | None = None
+        self._power_tried = False
+        thrust = self._evaluate(forward_model, "mean_thrust_n")
+        negative = self._positive[self._flip].copy()
         negative[:, 1] = -negative[:, 1]
-        motor = np.vstack([positive, negative])
-        self.z = gait_mod.to_normalised(motor)
-        self.thrust_n = np.concatenate([thrust, -thrust[flip]])
-        self.power_w = None if power is None else np.concatenate([power, power[flip]])
-        self.z_sq = np.einsum("ij,ij->i", self.z, self.z)
+        self.z = _frozen(gait_mod.to_normalised(np.vstack([self._positive, negative])))
+        self.thrust_n = _frozen(np.concatenate([thrust, -thrust[self._flip]]))
+        self.z_sq = _frozen(np.einsum("ij,ij->i", self.z, self.z))
+
+    def _evaluate(self, forward_model, name: str) -> np.ndarray:
+        """``forward_model.<name>`` on the positive grid gaits ``(g,)``, checked."""
+        out = np.asarray(getattr(forward_model, name)(self._positive), dtype=float).reshape(-1)
+        if out.shape[0] != len(self._positive):
+            raise ValueError(f"forward_model.{name} returned {out.shape[0]} values for "
+                             f"{len(self._positive)} gaits")
+        if not np.all(np.isfinite(out)):  # a NaN start would steer every search (issue 12)
+            raise non_finite_error(forward_model, name, self._positive, out, " of the start grid")
+        return out
+
+    @property
+    def power_w(self) -> np.ndarray | None:
+        if not self._power_tried:
+            self._power_tried = True
+            model = self._model()
+            if model is not None and has_power(model):
+                try:
+                    power = self._evaluate(model, "mean_power_w")
+                except ForwardModelError:
+                    raise
+                except ValueError:  # a model that declares power but cannot give it here
+                    power = None
+                if power is not None:
+                    self._power_w = _frozen(np.concatenate([power, power[self._flip]]))
+        return self._power_w
 
     def losses(self, obj: Objective) -> np.ndarray:
-        """The loss ``(m,)`` of every grid command for the request of ``obj`` (no forward call)."""
+        """The loss ``(m,)`` of every grid command for the request of ``obj`` (no forward call
+        unless ``w_e > 0`` asks for the grid's power the first time)."""
         zc = obj.z_current
         lk = np.sqrt(np.maximum(self.z_sq - 2.0 * (self.z @ zc) + float(zc @ zc), 0.0))
         loss = obj.w_t * np.abs(obj.target_n - self.thrust_n) + obj.w_k * lk
@@ -102,6 +122,11 @@ class StartGrid:
             pos_thrust = gait_mod.motor_sign(self.z) * self.thrust_n
             loss = loss + obj.w_e * obj.efficiency_loss(pos_thrust, self.power_w)
         return loss
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
 
 
 def start_grid(forward_model) -> StartGrid:

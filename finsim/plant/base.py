@@ -87,8 +87,10 @@ class SurgeParameters:
     def acceleration_m_s2(self, thrust_n: float, velocity_m_s: float) -> float:
         """``(T - drag(v)) / m_eff``, m/s^2: the estimator's input model.
 
-        :meth:`drag_n`'s arithmetic on one float (the closed loop calls this for every
-        sensor sample; numpy's scalar operations cost more than the arithmetic).
+        :meth:`drag_n`'s arithmetic on one float (called per sensor sample, e.g. by the
+        dm_control suite; numpy's scalar operations cost more than the arithmetic). The
+        closed loop's filter applies the same law inside
+        ``PositionKalman.update_samples_with_thrust``.
         """
         v = float(velocity_m_s)
         drag_n = self.drag_linear_n_s_m * v + self.drag_quadratic_n_s2_m2 * v * abs(v)
