@@ -366,3 +366,9 @@ def test_map_disk_cache_gives_the_same_map_without_forward_calls(tmp_path, monke
     monkeypatch.setenv("FINSIM_CACHE_DIR", "")
     third = FingerprintedLinear()
     assert not ThrustMap(third).from_disk and third.calls > 0
+
+
+def test_map_kernel_option_is_a_bool_or_none():
+    with pytest.raises(ValueError, match=r"kernel = 'false': must be True, False or None"):
+        make_searcher("map", SurfaceModel(), kernel="false")
+    assert make_searcher("map", SurfaceModel(), kernel=False).kernel is False

@@ -66,7 +66,7 @@ def option_names(name: str) -> set[str]:
     for c in cls.__mro__:
         if "__init__" in vars(c):
             allowed |= set(inspect.signature(c.__init__).parameters)
-    return allowed - {"self", "forward_model", "common", "method"}
+    return allowed - {"self", "forward_model", "common", "method", "args", "kwargs"}
 
 
 # name -> (class, the keyword arguments the name fixes)

@@ -56,9 +56,6 @@ class Searcher:
     """
 
     name = "base"
-    # True for a searcher that evaluates the pitch flip of a reversal itself, in its first
-    # batched call (``map``); the base then skips :func:`choose_start`'s separate call.
-    flip_in_first_call = False
 
     def __init__(self, forward_model, max_evals: int = 400, flow_speed_m_s: float = 0.0,
                  power_scale_w: float = 1.0, seed: int = 0, reversal: str = "motor"):
@@ -101,8 +98,7 @@ class Searcher:
             rng = np.random.default_rng(self.seed)
         elif not isinstance(rng, np.random.Generator):
             raise ValueError(f"rng = {rng!r} must be a numpy.random.Generator or None")
-        if not self.flip_in_first_call:
-            self.choose_start(obj)
+        self.choose_start(obj)
         z_best, n_iter = self._run(obj, rng)
         z_best = np.asarray(z_best, dtype=float).reshape(4)
         f_start = obj.evaluate(obj.z_start[None])[0]  # every searcher has evaluated it
@@ -111,7 +107,11 @@ class Searcher:
         return obj.result(z_best, self.name, n_iter)
 
     def choose_start(self, obj: Objective) -> None:
-        """Set ``obj.z_start`` before :meth:`_run`: by default :func:`choose_start`."""
+        """Set ``obj.z_start`` before :meth:`_run`: by default :func:`choose_start`.
+
+        A searcher that weighs the start candidates inside its own first batched call
+        (``map``: the pitch flip is one of its starts) overrides this with a no-op.
+        """
         choose_start(obj)
 
     def _run(self, obj: Objective, rng: np.random.Generator):

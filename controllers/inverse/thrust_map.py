@@ -58,7 +58,7 @@ Design:
    (:func:`finsim.controllers.inverse.base.reversal_flip`) is one more start, evaluated with its
    first Newton step in the first call, so the base's separate
    :func:`~finsim.controllers.inverse.base.choose_start` call is not made
-   (``flip_in_first_call``). Why 3: with the LSTM a call costs ~40 us plus ~33 us per
+   (:meth:`ThrustMapSearcher.choose_start` is a no-op). Why 3: with the LSTM a call costs ~40 us plus ~33 us per
    gait, so three calls of a dozen gaits leave room for the searcher's own numpy work
    within 1 ms (issue 13; ``docs/benchmarks.md`` has the losses before and after).
 
@@ -68,6 +68,10 @@ Speed: the optional C extension ``_map_starts`` (``controllers/inverse/_map_star
 runs the warm starts, the interpolation, the Newton steps and the scaled steps with the
 numpy paths' arithmetic in the same order (bit-identical answers,
 ``tests/test_inverse_map_parity.py``); the numpy paths stay for installs without it.
+One caveat: the warm starts' ``L_k`` reproduces the bits of numpy's ``z @ z_c`` under
+OpenBLAS (numpy's wheels); under another BLAS the two paths may round ``L_k`` apart in the
+last bit and order exact ties differently, so the starts (valid either way) and with them
+the answers may differ. Nothing checks that at run time; ``kernel=False`` takes numpy's.
 """
 
 from __future__ import annotations
@@ -296,7 +300,6 @@ class ThrustMapSearcher(Searcher):
     """
 
     name = "map"
-    flip_in_first_call = True
 
     def __init__(self, forward_model, map_spacing_steps: float = 1.0, n_starts: int = 3,
                  n_nearest: int = 1, thrust_tol_n: float = 0.02, keep: int = 2,
@@ -314,7 +317,9 @@ class ThrustMapSearcher(Searcher):
         self.map = thrust_map(forward_model, self.map_spacing_steps)
         self._buffers = None  # warm_starts' work arrays over the map's points, made on first use
         # the compiled kernels when built (kernel=False: the numpy paths, for comparison)
-        self.kernel = _map_starts is not None if kernel is None else bool(kernel)
+        if kernel is not None and not isinstance(kernel, bool):
+            raise ValueError(f"kernel = {kernel!r}: must be True, False or None (auto)")
+        self.kernel = _map_starts is not None if kernel is None else kernel
         if self.kernel and _map_starts is None:
             raise ValueError("kernel=True needs the compiled finsim.controllers.inverse._map_starts "
                              "(built at install with a C compiler); it is not there")
@@ -480,6 +485,9 @@ class ThrustMapSearcher(Searcher):
         if flat.any():
             py[flat] = z[flat]
         return py
+
+    def choose_start(self, obj: Objective) -> None:
+        """Nothing: a reversal's pitch flip is one of the starts of the first call (``_run``)."""
 
     def _run(self, obj: Objective, rng: np.random.Generator):
         mp = self.map
