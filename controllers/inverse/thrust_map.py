@@ -82,14 +82,11 @@ import weakref
 from pathlib import Path
 
 import numpy as np
-try:  # numpy >= 2
-    from numpy._core import umath as _umath
-except ImportError:  # numpy 1.26
-    from numpy.core import umath as _umath
 
 from finsim.controllers.inverse.base import Searcher, check_positive, reversal_flip
 from finsim.controllers.inverse.loss import Objective, has_power, motor_to_positive, non_finite_error, project_z
 from finsim import gait as gait_mod
+from finsim.gait import _clip  # the clip ufunc without np.clip's wrapper (same values)
 
 _MAP_CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 _BUILD_BATCH = 4096  # gaits per forward call while building the map
@@ -98,7 +95,6 @@ try:  # the optional one-pass warm-start kernel (controllers/inverse/_map_starts
 except ImportError:  # not built (no C compiler at install): the numpy passes run instead
     _map_starts = None
 
-_clip = _umath.clip  # the ufunc np.clip calls, without its Python wrapper (same values)
 _TOP = 64  # map points ranked for the separated starts
 _MAP_FORMAT = "finsim-map-1"  # part of the disk-cache key: change it when the stored values change
 
@@ -178,6 +174,7 @@ class ThrustMap:
         self._corner_offsets = bits @ self._strides  # (16,) flat offset of each corner from the cell's origin
         self._i_max = self._n - 2  # (4,) last cell origin along each axis
         self.z_sq = np.einsum("ij,ij->i", self.z, self.z)  # (m,) |z|^2, for the starts' L_k
+        self._sorted = None  # sorted_by_thrust(), made on first use
         # what interpolate_kernel passes to the C kernel (contiguous float64 / int64)
         self._kernel_grid = (np.ascontiguousarray(self._values, dtype=np.float64),
                              np.ascontiguousarray(self._lo, dtype=np.float64),
@@ -186,6 +183,22 @@ class ThrustMap:
                              np.ascontiguousarray(self._strides, dtype=np.int64),
                              np.ascontiguousarray(self._corner_offsets, dtype=np.int64),
                              np.ascontiguousarray(self._corner, dtype=np.uint8))
+
+    def sorted_by_thrust(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(thrust (m,), z (m, 4), z_sq (m,), map index (m,)) sorted by thrust, C-contiguous.
+
+        What the warm-start kernel reads; made once per map on first use (shared by every
+        searcher on it, read-only).
+        """
+        if self._sorted is None:
+            order = np.argsort(self.thrust_n, kind="stable")
+            arrays = (*(np.ascontiguousarray(a[order], dtype=np.float64)
+                        for a in (self.thrust_n, self.z, self.z_sq)),
+                      np.ascontiguousarray(order, dtype=np.int64))
+            for a in arrays:
+                a.setflags(write=False)
+            self._sorted = arrays
+        return self._sorted
 
     def interpolate(self, z) -> tuple[np.ndarray, np.ndarray]:
         """Multilinear interpolation at normalised points ``(k, 4)``: thrust ``(k,)``, grad ``(k, 4)``."""
@@ -323,15 +336,12 @@ class ThrustMapSearcher(Searcher):
         if self.kernel and _map_starts is None:
             raise ValueError("kernel=True needs the compiled finsim.controllers.inverse._map_starts "
                              "(built at install with a C compiler); it is not there")
-        m = len(self.map.thrust_n)
-        # the kernel's outputs: chosen indices, and the points within thrust_tol_n with their L_k
+        m = len(self.map.thrust_n) if self.kernel else 0
+        # the kernel's outputs (this searcher's scratch): chosen indices, and the points
+        # within thrust_tol_n with their L_k
         self._kernel_out = (np.empty(self.n_starts, dtype=np.int64), np.empty(2 * m, dtype=np.int64), np.empty(m))
-        # what the kernel reads: the map sorted by thrust (C-contiguous float64), and each
-        # sorted point's index in the map
-        order = np.argsort(self.map.thrust_n, kind="stable")
-        self._kernel_map = (*(np.ascontiguousarray(a[order], dtype=np.float64)
-                              for a in (self.map.thrust_n, self.map.z, self.map.z_sq)),
-                            np.ascontiguousarray(order, dtype=np.int64))
+        # what the kernel reads: the map sorted by thrust, each sorted point's map index
+        self._kernel_map = self.map.sorted_by_thrust() if self.kernel else None
         # the domain as the kernel's projection takes it: motor bounds, step sizes, the two lines
         self._kernel_scales = np.asarray(self.step_scales, dtype=np.float64)
         self._kernel_domain = (np.ascontiguousarray(gait_mod.MOTOR_LOWER, dtype=np.float64),
