@@ -6,6 +6,9 @@ Step of the data flow: thrust request -> **inverse model** -> next gait.
 from __future__ import annotations
 
 import math
+import weakref
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -33,6 +36,25 @@ def check_positive(name: str, value, integer: bool = False, allow_zero: bool = F
         bound = ">= 0" if allow_zero else "> 0"
         raise ValueError(f"{name} = {value!r} is not allowed; expected {what} {bound}")
     return int(v) if integer else v
+
+
+_PER_MODEL: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+def per_model(forward_model, key, build: Callable[[], Any]):
+    """``build()``'s result for ``(forward_model, key)``, made once per model object and key.
+
+    Derived data of a forward model (the thrust map, the start grid) is kept while the
+    model lives (a weak reference) and shared by every searcher on it; a model that is not
+    weak-referenceable gets a fresh ``build()`` each time.
+    """
+    try:
+        cache = _PER_MODEL.setdefault(forward_model, {})
+    except TypeError:
+        return build()
+    if key not in cache:
+        cache[key] = build()
+    return cache[key]
 
 
 class Searcher:

@@ -47,10 +47,10 @@ from typing import Final
 import numpy as np
 
 from finsim import gait as gait_mod
+from finsim.controllers.inverse.base import per_model
 from finsim.controllers.inverse.loss import ForwardModelError, Objective, check_choice, has_power, non_finite_error
 
 STARTS: Final = ("grid", "current")  # where a pattern search starts
-_GRID_CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 
 
 def check_start(start, name: str = "start") -> str:
@@ -131,14 +131,7 @@ def _frozen(a: np.ndarray) -> np.ndarray:
 
 def start_grid(forward_model) -> StartGrid:
     """The :class:`StartGrid` of ``forward_model``, built once per model object."""
-    try:
-        grid = _GRID_CACHE.get(forward_model)
-    except TypeError:  # not weak-referenceable: no sharing
-        return StartGrid(forward_model)
-    if grid is None:
-        grid = StartGrid(forward_model)
-        _GRID_CACHE[forward_model] = grid
-    return grid
+    return per_model(forward_model, "start grid", lambda: StartGrid(forward_model))
 
 
 def grid_start(obj: Objective, grid: StartGrid, flip: np.ndarray | None) -> None:

@@ -78,17 +78,15 @@ from __future__ import annotations
 
 import hashlib
 import os
-import weakref
 from pathlib import Path
 
 import numpy as np
 
-from finsim.controllers.inverse.base import Searcher, check_positive, reversal_flip
+from finsim.controllers.inverse.base import Searcher, check_positive, per_model, reversal_flip
 from finsim.controllers.inverse.loss import Objective, has_power, motor_to_positive, non_finite_error, project_z
 from finsim import gait as gait_mod
 from finsim.gait import _clip  # the clip ufunc without np.clip's wrapper (same values)
 
-_MAP_CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 _BUILD_BATCH = 4096  # gaits per forward call while building the map
 try:  # the optional one-pass warm-start kernel (controllers/inverse/_map_starts.c)
     from finsim.controllers.inverse import _map_starts
@@ -285,14 +283,8 @@ def thrust_map(forward_model, spacing_steps: float = 1.0) -> ThrustMap:
     so a later process loads them (~10 ms) instead of evaluating 10 530 gaits (~1 s with
     the LSTM); the stored gaits are compared with the ones asked for before use.
     """
-    try:
-        per_model = _MAP_CACHE.setdefault(forward_model, {})
-    except TypeError:  # not weak-referenceable: no sharing, build each time
-        return ThrustMap(forward_model, spacing_steps, _disk_key(forward_model, spacing_steps))
-    key = float(spacing_steps)
-    if key not in per_model:
-        per_model[key] = ThrustMap(forward_model, spacing_steps, _disk_key(forward_model, spacing_steps))
-    return per_model[key]
+    return per_model(forward_model, ("thrust map", float(spacing_steps)),
+                     lambda: ThrustMap(forward_model, spacing_steps, _disk_key(forward_model, spacing_steps)))
 
 
 class ThrustMapSearcher(Searcher):
