@@ -215,10 +215,11 @@ class PositionKalman:
         return kf
 
     def update_sample(self, time_s: float, position_m: float, accel_m_s2: float = 0.0) -> None:
-        """Predict to one sample time (s) and update with its reading (m); the closed loop's call.
+        """Predict to one sample time (s) and update with its reading (m).
 
         The same checks and arithmetic as :meth:`update_samples` with one sample, without
-        building arrays (it runs for every sensor sample).
+        building arrays, for a caller that gets its samples one at a time (the closed loop
+        and the suite pass a cycle's samples to :meth:`update_samples_with_thrust`).
 
         Raises:
           ValueError: a non-finite time, reading or acceleration, or a time before the filter's.

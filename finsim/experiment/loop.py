@@ -208,8 +208,7 @@ def iter_closed_loop(config: ClosedLoopConfig, searcher: str, w_t: float, forwar
                                           vehicle.effective_mass_kg, vehicle.drag_linear_n_s_m,
                                           vehicle.drag_quadratic_n_s2_m2)
         else:
-            for ts, zs in zip(out.sample_times_s, out.sample_positions_m):
-                kf.update_sample(ts, zs, accel_m_s2=0.0)
+            kf.update_samples(out.sample_times_s, out.sample_positions_m, 0.0)
         dt_prev = out.time_s - t_now
         gait = new_gait
         stats["physics_steps"] += out.n_physics_steps

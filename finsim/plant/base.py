@@ -87,10 +87,10 @@ class SurgeParameters:
     def acceleration_m_s2(self, thrust_n: float, velocity_m_s: float) -> float:
         """``(T - drag(v)) / m_eff``, m/s^2: the estimator's input model.
 
-        :meth:`drag_n`'s arithmetic on one float (called per sensor sample, e.g. by the
-        dm_control suite; numpy's scalar operations cost more than the arithmetic). The
-        closed loop's filter applies the same law inside
-        ``PositionKalman.update_samples_with_thrust``.
+        :meth:`drag_n`'s arithmetic on one float (numpy's scalar operations cost more than
+        the arithmetic). The closed loop's and the dm_control suite's filter apply the same
+        law per sample inside ``PositionKalman.update_samples_with_thrust`` (same bits,
+        tests/test_estimation.py).
         """
         v = float(velocity_m_s)
         drag_n = self.drag_linear_n_s_m * v + self.drag_quadratic_n_s2_m2 * v * abs(v)

@@ -203,9 +203,10 @@ class _UUVTask(base.Task):
     def after_step(self, physics: CyclePhysics):
         out = physics.last
         vehicle = physics.plant.surge_parameters()
-        for ts, zs in zip(out.sample_times_s, out.sample_positions_m):
-            acc = vehicle.acceleration_m_s2(out.thrust_applied_n, self._kf.velocity_m_s)
-            self._kf.update_sample(ts, zs, accel_m_s2=acc)
+        # the closed loop's estimator input: applied thrust minus modelled drag, per sample
+        self._kf.update_samples_with_thrust(out.sample_times_s, out.sample_positions_m,
+                                            out.thrust_applied_n, vehicle.effective_mass_kg,
+                                            vehicle.drag_linear_n_s_m, vehicle.drag_quadratic_n_s2_m2)
         self._cycles += 1
 
     def get_observation(self, physics: CyclePhysics):
