@@ -16,7 +16,10 @@ Requests, two kinds (``--requests``):
   asks for the pitch flip (``finsim.controllers.inverse.base.choose_start``).
 
 Each for w_t in {0.9, 0.95, 1.0}, each searcher chaining its own answers as the next
-current gait (as onboard). Every call is timed ``--repeats`` times on the same inputs
+current gait (as onboard), with its thrust memo (``Searcher.memo``, batch-invariant
+models) emptied at the start of each chain and restored before each repeat of a call, so
+a repeat finds only what the chain's earlier calls memoised. Every call is timed
+``--repeats`` times on the same inputs
 (deterministic: same rng seed) and the call's time is the minimum of its repeats (as
 ``timeit`` does: the machine is shared, and other processes only ever add time); the
 table gives the median, p99 and worst over calls of those per-call times, and the mean /
@@ -73,11 +76,19 @@ def main(argv=None) -> int:
             for wt in synthetic.THRUST_WEIGHTS:
                 for k, (_, reqs) in enumerate(sets):
                     cur = synthetic.INITIAL_GAIT.copy()
+                    if getattr(s, "memo", None) is not None:
+                        s.memo.clear()  # a chain is a new mission: nothing memoised yet
                     for i, target in enumerate(reqs):
                         n_rev += int(np.sign(target) != np.sign(cur[1]))
                         ts = []
+                        # every repeat starts from the memo the chain had before this call
+                        # (else repeats 2.. would find every gait memoised)
+                        memo0 = None if getattr(s, "memo", None) is None else dict(s.memo)
                         for _ in range(args.repeats):
                             rng = np.random.default_rng([k, i])
+                            if memo0 is not None:
+                                s.memo.clear()
+                                s.memo.update(memo0)
                             t1 = time.perf_counter()
                             r = s.search(float(target), cur, wt, 1 - wt, rng=rng)
                             ts.append(time.perf_counter() - t1)

@@ -23,29 +23,36 @@ def _kernel_built() -> bool:
     return thrust_map._map_starts is not None
 
 
-@pytest.fixture(scope="module", params=["default", "numpy"])
+@pytest.fixture(scope="module", params=["default", "numpy", "memo"])
 def replay(request):
     """The recorded requests replayed: by default (the warm-start kernel when built) and
-    with the numpy warm starts (``kernel=False``)."""
+    with the numpy warm starts (``kernel=False``), both without the thrust memo the
+    recording did not have, and with the memo (``Searcher.memo``: fewer calls, the rest
+    the same)."""
     from finsim.controllers.inverse import make_searcher
     from finsim.surrogate import resolve_forward_model
 
     ref = dict(np.load(REF))
     opts = {"kernel": False} if request.param == "numpy" else {}
     s = make_searcher("map", resolve_forward_model("lstm", "--model"), **opts)
+    if request.param != "memo":
+        s.memo = None
     out = [s.search(float(t), c, w, 1 - w) for t, c, w in zip(ref["target_n"], ref["current"], ref["w_t"])]
-    return ref, out
+    return ref, out, request.param
 
 
 def test_map_answers_match_the_recorded_ones(replay):
-    ref, out = replay
+    ref, out, kind = replay
     gait = np.array([r.gait for r in out])
     np.testing.assert_allclose(gait, ref["gait"], rtol=1e-6, atol=1e-9)
     for name in ("loss", "thrust_n", "thrust_loss_n", "kinematic_loss", "start_loss"):
         np.testing.assert_allclose([getattr(r, name) for r in out], ref[name], rtol=1e-6, atol=1e-9,
                                    err_msg=name)
     np.testing.assert_array_equal([r.n_evals for r in out], ref["n_evals"])
-    np.testing.assert_array_equal([r.n_calls for r in out], ref["n_calls"])
+    if kind == "memo":
+        assert np.all(np.array([r.n_calls for r in out]) <= ref["n_calls"])
+    else:
+        np.testing.assert_array_equal([r.n_calls for r in out], ref["n_calls"])
     assert max(r.n_calls for r in out) <= 3
 
 
@@ -54,7 +61,7 @@ def test_map_answers_bit_identical_with_the_fused_kernel(replay):
 
     if not fused.preferred():
         pytest.skip("recorded with the fused LSTM kernel; another backend rounds differently")
-    ref, out = replay
+    ref, out, _ = replay
     np.testing.assert_array_equal(np.array([r.gait for r in out]), ref["gait"])
     np.testing.assert_array_equal([r.loss for r in out], ref["loss"])
 

@@ -31,7 +31,7 @@ def _chain(searcher, requests, w_t):
 def test_speculative_poll_gives_the_same_gps_answers(w_t, lo_n):
     requests = synthetic.synthetic_requests(0.6, 40, np.random.default_rng(3), lo_n, 1.2)
     ref = _chain(make_searcher("gps", SurfaceModel(), speculative_poll=False), requests, w_t)
-    new = _chain(make_searcher("gps", SurfaceModel()), requests, w_t)
+    new = _chain(make_searcher("gps", SurfaceModel(), speculative_poll=True), requests, w_t)
     for a, b in zip(ref, new):
         np.testing.assert_array_equal(a.gait, b.gait)
         assert a.loss == b.loss and a.n_evals == b.n_evals and a.n_iterations == b.n_iterations
@@ -46,7 +46,7 @@ def test_speculative_poll_with_the_lstm_on_signed_requests():
     requests = synthetic.synthetic_requests(0.5, 30, np.random.default_rng(5), -1.2, 1.2)
     for w_t in (0.9, 0.95):
         ref = _chain(make_searcher("gps", model, speculative_poll=False), requests, w_t)
-        new = _chain(make_searcher("gps", model), requests, w_t)
+        new = _chain(make_searcher("gps", model, speculative_poll=True), requests, w_t)
         for a, b in zip(ref, new):
             np.testing.assert_array_equal(a.gait, b.gait)
             assert a.loss == b.loss and a.n_evals == b.n_evals
@@ -56,7 +56,7 @@ def test_tight_budget_turns_speculation_off_and_keeps_the_answer():
     requests = synthetic.synthetic_requests(0.6, 20, np.random.default_rng(9), -1.2, 1.2)
     for budget in (12, 20, 30):
         ref = _chain(make_searcher("gps", SurfaceModel(), speculative_poll=False, max_evals=budget), requests, 0.95)
-        new = _chain(make_searcher("gps", SurfaceModel(), max_evals=budget), requests, 0.95)
+        new = _chain(make_searcher("gps", SurfaceModel(), speculative_poll=True, max_evals=budget), requests, 0.95)
         for a, b in zip(ref, new):
             np.testing.assert_array_equal(a.gait, b.gait)
             assert a.n_evals == b.n_evals

@@ -91,12 +91,17 @@ class Searcher:
         self.power_scale_w = check_positive("power_scale_w", power_scale_w)
         self.seed = check_positive("seed", seed, integer=True, allow_zero=True)
         self.reversal = check_reversal(reversal)
+        # Thrusts this searcher's model has computed, kept across searches (Objective, memo):
+        # the current gait is usually the last answer, so a search's first gaits are known.
+        # Only where the model answers a gait the same in any batch (same bits: the fused
+        # LSTM kernel computes each gait on its own), so the answers cannot change.
+        self.memo = {} if getattr(forward_model, "batch_invariant", False) is True else None
 
     def objective(self, target_thrust_n, current_gait, w_t, w_k, w_e=0.0) -> Objective:
         """The validated :class:`Objective` of one request (raises ``ValueError``)."""
         return Objective(self.forward_model, target_thrust_n, current_gait, w_t, w_k, w_e,
                          flow_speed_m_s=self.flow_speed_m_s, power_scale_w=self.power_scale_w,
-                         max_evals=self.max_evals, reversal=self.reversal)
+                         max_evals=self.max_evals, reversal=self.reversal, memo=self.memo)
 
     def search(self, target_thrust_n, current_gait, w_t, w_k, w_e=0.0,
                rng: np.random.Generator | None = None) -> SearchResult:

@@ -48,6 +48,7 @@ gait.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 from typing import Final
 
@@ -57,6 +58,7 @@ from finsim import gait as gait_mod
 
 REVERSAL_PRICINGS: Final = ("motor", "free-turn")  # how L_k prices a change of thrust sign
 MAX_TARGET_N: Final = 5.0  # |target| above this is a ValueError (LSTM range is ~1.3 N)
+MEMO_SIZE: Final = 4096  # gaits a searcher's thrust memo keeps (Objective, memo)
 _KEY_DECIMALS: Final = 9  # rounding of normalised coordinates for the evaluation cache
 
 
@@ -228,6 +230,13 @@ class Objective:
       flow_speed_m_s: flow speed for the propulsive efficiency, m/s (>= 0).
       power_scale_w: power scale of ``L_e`` at zero flow speed, W (> 0).
       max_evals: evaluation budget; :attr:`exhausted` turns true once reached.
+      memo: a thrust memo shared across searches (a dict ``{positive-half gait (4,)
+        float64 bytes: thrust N}``, the searcher's), or None. Only for a forward model whose value for a gait does
+        not depend on the batch it comes in (``batch_invariant``), and only with
+        ``w_e = 0``: a gait the model has already answered, in this search or an earlier
+        one of the same searcher, is read from it instead of asked again. It still counts
+        as an evaluation (``n_evals``, the budget): only ``n_calls`` and the model's work
+        drop, the losses and answers are the same bits.
       reversal: how a change of thrust sign is priced: ``"motor"`` (default, finsim's
         choice: ``L_k`` between motor commands, so the pitch flip costs ``2 |p| / s_p``)
         or ``"free-turn"`` (the paper's symmetry read literally: the fin turns round for
@@ -247,7 +256,7 @@ class Objective:
 
     def __init__(self, forward_model, target_thrust_n, current_gait, w_t, w_k, w_e=0.0,
                  flow_speed_m_s: float = 0.0, power_scale_w: float = 1.0,
-                 max_evals: int = 10_000, reversal: str = "motor"):
+                 max_evals: int = 10_000, reversal: str = "motor", memo: dict | None = None):
         check_reversal(reversal)
         if not callable(getattr(forward_model, "mean_thrust_n", None)):
             raise ValueError(
@@ -285,6 +294,7 @@ class Objective:
         self._rows: dict[bytes, tuple[tuple, int]] = {}
         self.n_evals = 0
         self.n_calls = 0
+        self.memo = memo if self.w_e == 0.0 else None  # power is not memoised
 
     @property
     def exhausted(self) -> bool:
@@ -318,8 +328,11 @@ class Objective:
         gaits = np.asarray(z, dtype=float)[new_idx] * _STEPS
         sign = np.where(gaits[:, 1] < 0, -1.0, 1.0)
         gaits[:, 1] = np.abs(gaits[:, 1])
-        thrust = np.asarray(self.model.mean_thrust_n(gaits), dtype=float).reshape(-1)
-        self.n_calls += 1
+        if self.memo is not None:
+            thrust = self.model_thrust(gaits)
+        else:
+            thrust = np.asarray(self.model.mean_thrust_n(gaits), dtype=float).reshape(-1)
+            self.n_calls += 1
         if self.w_e > 0.0:
             power = np.asarray(self.model.mean_power_w(gaits), dtype=float).reshape(-1)
             self.n_calls += 1
@@ -343,6 +356,41 @@ class Objective:
         else:
             for k, t, p in zip(new_keys, thrust.tolist(), power.tolist()):
                 cache[k] = (t, p)
+
+    def model_thrust(self, gaits: np.ndarray) -> np.ndarray:
+        """Thrust ``(k,)`` N of positive-half gaits ``(k, 4)``: from the memo where it has
+        them, the rest in one ``mean_thrust_n`` call (counted in ``n_calls``, checked,
+        then memoised). Not counted in ``n_evals`` here (:meth:`_fill` counts)."""
+        memo = self.memo
+        if memo is None:
+            thrust = np.asarray(self.model.mean_thrust_n(gaits), dtype=float).reshape(-1)
+            self.n_calls += 1
+            self._check_thrust(gaits, thrust)
+            return thrust
+        raw = np.ascontiguousarray(gaits, dtype=float).tobytes()
+        keys = [raw[32 * i:32 * i + 32] for i in range(len(gaits))]
+        vals = [memo.get(k) for k in keys]
+        miss = [i for i, v in enumerate(vals) if v is None]
+        if miss:
+            sub = gaits if len(miss) == len(keys) else gaits[miss]
+            out = np.asarray(self.model.mean_thrust_n(sub), dtype=float).reshape(-1)
+            self.n_calls += 1
+            self._check_thrust(sub, out)
+            for i, t in zip(miss, out.tolist()):
+                vals[i] = t
+                memo[keys[i]] = t
+            if len(memo) > MEMO_SIZE:  # the oldest half goes (insertion order): bounded, and
+                for k in list(itertools.islice(memo, len(memo) - MEMO_SIZE // 2)):  # values never change
+                    del memo[k]
+            if len(miss) == len(keys):
+                return out
+        return np.array(vals, dtype=float)
+
+    def _check_thrust(self, gaits: np.ndarray, out: np.ndarray) -> None:
+        if out.shape[0] != len(gaits):
+            raise ValueError(f"forward_model.mean_thrust_n returned {out.shape[0]} values for {len(gaits)} gaits")
+        if not np.isfinite(out).all():
+            self._raise_non_finite("mean_thrust_n", gaits, out)
 
     def _raise_non_finite(self, name: str, gaits: np.ndarray, out: np.ndarray) -> None:
         raise non_finite_error(self.model, name, gaits, out)

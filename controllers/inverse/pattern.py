@@ -35,20 +35,42 @@ across a bound or an attainability line lands on it; the walks use iterated proj
 ``y_{k+1} = P(y_k + d)``, exactly what a sequential walk would evaluate. Evaluated
 points are cached within one search (keyed by rounded normalised coordinates), so a
 point is never evaluated twice.
+
+Speed: the optional C extension ``_pattern`` (``controllers/inverse/_pattern.c``) runs this
+loop (poll, walks, Algorithm 2, the speculative poll, the Objective's cache and losses)
+with the same arithmetic in the same order and calls the forward model back with the
+batches the Python path sends; gaits, losses, ``n_evals``, ``n_calls`` and the cache are
+the same (``tests/test_inverse_pattern_kernel.py``). Used with ``w_e = 0`` (the kernel has
+no power term) and ``line_batch <= 64``; option ``kernel`` (None: when built; False: the
+Python path; True: required).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from finsim import gait as gait_mod
 from finsim.controllers.inverse.base import Searcher, check_positive, choose_start, reversal_flip
 from finsim.controllers.inverse.loss import Objective, project_z
 from finsim.controllers.inverse.starts import check_start, grid_start, start_grid
+
+try:  # the optional compiled loop (controllers/inverse/_pattern.c)
+    from finsim.controllers.inverse import _pattern
+except ImportError:
+    _pattern = None
 
 _IMPROVE = 1e-12  # a move must lower the loss by more than this
 
 # Poll directions, (8, 4): +e0, -e0, +e1, -e1, ...
 POLL_DIRECTIONS = np.repeat(np.eye(4), 2, axis=0) * np.tile([1.0, -1.0], 4)[:, None]
+
+# What the compiled loop reads of the domain (finsim.gait._project's constants), float64:
+# step sizes, motor bounds, stroke line (intercept deg, slope deg/Hz), pitch line.
+_KERNEL_DOMAIN = np.ascontiguousarray(np.concatenate([
+    np.asarray(gait_mod.STEP_SIZES, dtype=float), gait_mod.MOTOR_LOWER, gait_mod.MOTOR_UPPER,
+    np.asarray(gait_mod.STROKE_LINE_DEG + gait_mod.PITCH_LINE_DEG, dtype=float)]))
+_KERNEL_MAX_LINE = 64  # the compiled walk's buffer (line_batch beyond it: the Python path)
+_KERNEL_BATCH = 96  # gaits per forward call the compiled loop can hand over (it needs <= 75)
 
 
 def _same(a: np.ndarray, b: np.ndarray) -> bool:
@@ -126,15 +148,24 @@ class PatternSearcher(Searcher):
     better, the paper read as local), plus the common options (``max_evals`` default
     400). With ``start = "grid"`` the grid's thrusts are evaluated at construction (one
     batched call of the 708 distinct projected grid gaits, kept per forward model).
+    ``kernel``: None (default) runs the loop compiled (``_pattern``) when it is built and
+    the request allows (``w_e = 0``, ``line_batch <= 64``), False always in Python, True
+    requires the compiled loop; the answers are the same.
     """
 
     name = "hjps"
     search_upon_failure = False
 
     def __init__(self, forward_model, mesh: float = 3.0, precision: float = 0.375,
-                 mesh_divider: float = 2.0, line_batch: int = 4, speculative_poll: bool = True,
-                 start: str = "grid", **common):
+                 mesh_divider: float = 2.0, line_batch: int = 4, speculative_poll: bool = False,
+                 start: str = "grid", kernel: bool | None = None, **common):
         super().__init__(forward_model, **common)
+        if kernel is not None and not isinstance(kernel, bool):
+            raise ValueError(f"kernel = {kernel!r}: must be True, False or None (auto)")
+        if kernel and _pattern is None:
+            raise ValueError("kernel=True needs the compiled finsim.controllers.inverse._pattern "
+                             "(controllers/inverse/_pattern.c); reinstall finsim with a C compiler")
+        self.kernel = _pattern is not None if kernel is None else kernel
         self.start = check_start(start)
         self.grid = start_grid(forward_model) if self.start == "grid" else None
         if not isinstance(speculative_poll, bool):
@@ -159,6 +190,36 @@ class PatternSearcher(Searcher):
             grid_start(obj, self.grid, reversal_flip(obj))
 
     def _run(self, obj: Objective, rng: np.random.Generator):
+        if self.kernel and obj.w_e == 0.0 and self.line_batch <= _KERNEL_MAX_LINE:
+            return self._run_kernel(obj)
+        return self._run_python(obj)
+
+    def _run_kernel(self, obj: Objective):
+        """:meth:`_run_python` by the compiled loop; the Objective's cache and counts are
+        left as the Python path leaves them."""
+        gbuf = np.empty((_KERNEL_BATCH, 4))
+        tbuf = np.empty(_KERNEL_BATCH)
+
+        def thrust(k: int) -> int:  # Objective._fill's model call (memo, checks); calls made
+            n_calls = obj.n_calls
+            tbuf[:k] = obj.model_thrust(gbuf[:k].copy())
+            return obj.n_calls - n_calls
+
+        cache = obj._cache
+        cz = np.array(list(cache.keys()), dtype=float).reshape(-1, 4)
+        ct = np.array([v[0] for v in cache.values()], dtype=float)
+        x0, x1, x2, x3, n_iter, obj.n_evals, obj.n_calls, keys, thr = _pattern.run(
+            np.ascontiguousarray(obj.z_start, dtype=float), np.ascontiguousarray(obj.z_current, dtype=float),
+            _KERNEL_DOMAIN, obj.target_n, obj.w_t, obj.w_k, obj.max_evals, obj.n_evals, obj.n_calls,
+            self.mesh, self.precision, self.mesh_divider, self.line_batch,
+            int(self.search_upon_failure), int(self.speculative_poll), cz, ct, thrust, gbuf, tbuf)
+        nan = float("nan")
+        keys = np.frombuffer(keys).reshape(-1, 4).tolist()
+        obj._cache = {tuple(k): (t, nan) for k, t in zip(keys, np.frombuffer(thr).tolist())}
+        obj._rows.clear()
+        return np.array([x0, x1, x2, x3]), n_iter
+
+    def _run_python(self, obj: Objective):
         x = obj.z_start.copy()
         fx = None  # the start is evaluated in the same call as the first poll
         m = self.mesh
@@ -216,6 +277,11 @@ class PatternSearcher(Searcher):
         would without it. The answers are the same as without speculation for a forward
         model whose value for a gait does not depend on the batch it comes in
         (``tests/test_inverse_speculative.py`` checks the gaits on recorded requests).
+        Off by default since the compiled loop and the thrust memo (issue 13): a forward
+        call now costs ~10-20 us on top of its gaits, a gait ~35 us, and when Algorithm 2
+        moves the speculation has paid for up to 8 gaits it forgets; on the 40 costliest
+        signed requests GPS took 4.07 ms at worst without it, 4.56 ms with it
+        (``docs/benchmarks.md``).
         """
         n_k = 4
         u = np.zeros((n_k, 4))

@@ -59,10 +59,13 @@ def replay(searcher, requests_n, current_gaits, w_t, rng: np.random.Generator,
     """Time each ``searcher.search`` call on the requests; returns ``(n,)`` seconds.
 
     One untimed warm-up call first (a lazy thrust map or torch's first call is set-up,
-    not a per-cycle cost).
+    not a per-cycle cost); the searcher's thrust memo is emptied after it, and then
+    filled by the replay itself as in the run.
     """
     searcher.search(float(requests_n[0]), current_gaits[0], float(w_t[0]), 1.0 - float(w_t[0]),
                     rng=np.random.default_rng(0))
+    if getattr(searcher, "memo", None) is not None:
+        searcher.memo.clear()  # the warm-up's gaits would make the first timed call cheap
     out = np.empty(len(requests_n))
     for k, (t, g, w) in enumerate(zip(requests_n, current_gaits, w_t)):
         t0 = time.perf_counter()

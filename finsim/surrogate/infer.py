@@ -366,6 +366,14 @@ class LSTMForwardModel(_FastFold, SymmetricForwardModel):
         use_fused = backend == "fused" or (backend == "auto" and fused_mod.preferred())
         self._fused = fused_mod.FusedMeanLSTM(self.module, zscore, self.angles) if use_fused else None
 
+    @property
+    def batch_invariant(self) -> bool:
+        """True when ``mean_thrust_n`` gives a gait the same bits in any batch (the fused
+        kernel's path: each gait's arithmetic is its own, in every block size;
+        ``tests/test_surrogate_fused.py``). The searchers then memoise thrusts across
+        searches (:class:`finsim.controllers.inverse.loss.Objective`, ``memo``)."""
+        return self._fused is not None and self.backend in ("auto", "fused")
+
     # -- backends ---------------------------------------------------------------
     def _new_session(self, model_bytes: bytes):
         import onnxruntime as ort

@@ -1,0 +1,503 @@
+/* HJPS and GPS without Python per point (optional C extension).
+ *
+ * Step of the data flow: thrust request -> **inverse model** (controllers/inverse/pattern.py,
+ * PatternSearcher._run). The Python path spends about as long on its own bookkeeping as on
+ * the forward model: each of a search's ~20 iterations makes a few dozen numpy calls on
+ * 4-vectors (projection, cache keys, losses, Algorithm 2's directions). This module runs
+ * the same loop, statement for statement, in C and calls back into Python only for the
+ * forward model, once per batch the Python path would send (same gaits, same order).
+ *
+ * The arithmetic is numpy's, in its order, compiled without FP contraction or fast-math:
+ *
+ *   project:  g = z * steps; clip(g, lower, upper) (max then min, as numpy's clip);
+ *             g0 = min(g0, s_a - s_b g2); p = s_pa - s_pb g2; g1 = clip(g1, -p, p); z = g / steps
+ *   key:      rint(z * 1e9) / 1e9 + 0.0  (np.round(z, 9) + 0.0, the Objective's cache key)
+ *   L_k:      sqrt(((d0 d0 + d1 d1) + d2 d2) + d3 d3), d = z - z_c  (numpy's row sum order)
+ *   loss:     (w_t |target - T| + w_k L_k) + 0.0  (the Objective's sum with w_e = 0)
+ *   sums:     Algorithm 2's v_j = u_a + u_b + ... in ascending-increase order (numpy's axis-0 sum)
+ *
+ * so every loss, every comparison and every evaluated gait equals the Python path's
+ * (tests/test_inverse_pattern_kernel.py compares gaits, losses, n_evals, n_calls and the
+ * cache on recorded closed-loop requests). Only for w_e = 0 (no power term).
+ *
+ * run(z_start, z_current, domain, target, w_t, w_k, max_evals, n_evals, n_calls, mesh,
+ *     precision, mesh_divider, line_batch, search_upon_failure, speculative_poll,
+ *     cache_z, cache_t, fn, gbuf, tbuf)
+ *   -> (x0, x1, x2, x3, n_iterations, n_evals, n_calls, keys (bytes, n x 4 float64), thrusts (bytes))
+ *
+ *   domain: 16 float64: steps (4), lower (4), upper (4), stroke line (intercept, slope),
+ *     pitch line (intercept, slope); cache_z / cache_t: the Objective's cache on entry
+ *     (keys (n, 4), signed thrusts (n,)); fn(k): the forward model on gbuf[:k] (positive-
+ *     half gaits, (cap, 4) float64), writing the k thrusts (N) into tbuf[:k] (checked in
+ *     Python, through the searcher's memo) and returning the forward calls it made; returns the Objective's final cache (after forget) for the caller to keep.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+#define IMPROVE 1e-12
+#define MAX_LINE 64
+
+typedef struct {
+  double k[4]; /* cache key (rounded normalised coordinates) */
+  double t;    /* signed thrust of the command, N */
+} entry;
+
+typedef struct {
+  double steps[4], lo[4], hi[4], s_a, s_b, p_a, p_b;
+  double zc[4], target, w_t, w_k;
+  long max_evals, n_evals, n_calls;
+  entry *cache;
+  Py_ssize_t n_cache, cap_cache;
+  PyObject *fn;
+  double *gbuf, *tbuf;
+  Py_ssize_t cap_batch;
+  double line_batch_d;
+  int line_batch;
+} ctx_t;
+
+/* numpy's maximum / minimum inside clip: NaN in the first argument propagates */
+static inline double np_max(double a, double b) { return isnan(a) ? a : (a > b ? a : b); }
+static inline double np_min(double a, double b) { return isnan(a) ? a : (a < b ? a : b); }
+static inline double np_clip(double x, double lo, double hi) { return np_min(np_max(x, lo), hi); }
+
+static int project(const ctx_t *c, const double *z, double *out) {
+  double g[4];
+  for (int i = 0; i < 4; i++) g[i] = np_clip(z[i] * c->steps[i], c->lo[i], c->hi[i]);
+  double ff = g[2];
+  double s_max = c->s_a - c->s_b * ff;
+  g[0] = (isnan(g[0]) || isnan(s_max)) ? (isnan(g[0]) ? g[0] : s_max) : (g[0] < s_max ? g[0] : s_max);
+  double p_max = c->p_a - c->p_b * ff;
+  g[1] = np_clip(g[1], -p_max, p_max);
+  for (int i = 0; i < 4; i++) {
+    if (!isfinite(g[i])) {
+      PyErr_SetString(PyExc_ValueError, "pattern kernel: a projected point is not finite");
+      return -1;
+    }
+    out[i] = g[i] / c->steps[i];
+  }
+  return 0;
+}
+
+static inline void key_of(const double *z, double *k) {
+  for (int i = 0; i < 4; i++) k[i] = rint(z[i] * 1e9) / 1e9 + 0.0;
+}
+
+static Py_ssize_t find(const ctx_t *c, const double *k) {
+  for (Py_ssize_t i = 0; i < c->n_cache; i++) {
+    const double *e = c->cache[i].k;
+    if (e[0] == k[0] && e[1] == k[1] && e[2] == k[2] && e[3] == k[3]) return i;
+  }
+  return -1;
+}
+
+static int add_entry(ctx_t *c, const double *k, double t) {
+  if (c->n_cache == c->cap_cache) {
+    Py_ssize_t cap = c->cap_cache ? 2 * c->cap_cache : 256;
+    entry *p = (entry *)realloc(c->cache, (size_t)cap * sizeof(entry));
+    if (!p) {
+      PyErr_NoMemory();
+      return -1;
+    }
+    c->cache = p;
+    c->cap_cache = cap;
+  }
+  memcpy(c->cache[c->n_cache].k, k, sizeof(double) * 4);
+  c->cache[c->n_cache].t = t;
+  c->n_cache++;
+  return 0;
+}
+
+static inline double kin_loss(const ctx_t *c, const double *z) {
+  double d0 = z[0] - c->zc[0], d1 = z[1] - c->zc[1], d2 = z[2] - c->zc[2], d3 = z[3] - c->zc[3];
+  double s = d0 * d0 + d1 * d1;
+  s = s + d2 * d2;
+  s = s + d3 * d3;
+  return sqrt(s);
+}
+
+static inline int same(const double *a, const double *b) {
+  double m = fabs(a[0] - b[0]);
+  for (int i = 1; i < 4; i++) {
+    double v = fabs(a[i] - b[i]);
+    if (v > m) m = v;
+  }
+  return m <= 1e-12;
+}
+
+static inline int can_improve(const ctx_t *c, const double *z, double fx) {
+  if (c->w_k == 0.0) return 1;
+  return !(c->w_k * kin_loss(c, z) >= fx - IMPROVE);
+}
+
+static inline int exhausted(const ctx_t *c) { return c->n_evals >= c->max_evals; }
+
+/* Objective.evaluate on k projected points (rows of z): one forward call for the new keys
+ * (first occurrence of each, in order), then the losses from the cache. */
+static int evaluate(ctx_t *c, const double *z, int k, double *f) {
+  double keys[4 * 96];
+  int new_idx[96];
+  if (k > 96) {
+    PyErr_SetString(PyExc_ValueError, "pattern kernel: batch too large");
+    return -1;
+  }
+  int n_new = 0;
+  for (int i = 0; i < k; i++) {
+    key_of(z + 4 * i, keys + 4 * i);
+    if (find(c, keys + 4 * i) >= 0) continue;
+    int seen = 0;
+    for (int j = 0; j < n_new; j++) {
+      const double *a = keys + 4 * new_idx[j], *b = keys + 4 * i;
+      if (a[0] == b[0] && a[1] == b[1] && a[2] == b[2] && a[3] == b[3]) {
+        seen = 1;
+        break;
+      }
+    }
+    if (!seen) new_idx[n_new++] = i;
+  }
+  if (n_new) {
+    if (n_new > c->cap_batch) {
+      PyErr_SetString(PyExc_ValueError, "pattern kernel: batch buffer too small");
+      return -1;
+    }
+    double sign[96];
+    for (int j = 0; j < n_new; j++) {
+      const double *zi = z + 4 * new_idx[j];
+      double *g = c->gbuf + 4 * j;
+      for (int i = 0; i < 4; i++) g[i] = zi[i] * c->steps[i];
+      sign[j] = g[1] < 0 ? -1.0 : 1.0;
+      g[1] = fabs(g[1]);
+    }
+    PyObject *r = PyObject_CallFunction(c->fn, "n", (Py_ssize_t)n_new);
+    if (!r) return -1;
+    long made = PyLong_AsLong(r); /* forward calls the callback made: 0 when memoised */
+    Py_DECREF(r);
+    if (made == -1 && PyErr_Occurred()) return -1;
+    c->n_calls += made;
+    c->n_evals += n_new;
+    for (int j = 0; j < n_new; j++)
+      if (add_entry(c, keys + 4 * new_idx[j], sign[j] * c->tbuf[j]) < 0) return -1;
+  }
+  for (int i = 0; i < k; i++) {
+    Py_ssize_t e = find(c, keys + 4 * i);
+    double lt = fabs(c->target - c->cache[e].t);
+    double lk = kin_loss(c, z + 4 * i);
+    f[i] = (c->w_t * lt + c->w_k * lk) + 0.0;
+  }
+  return 0;
+}
+
+/* PatternSearcher._evaluate_if_can_improve: inf where the kinematic floor rules a point out */
+static int evaluate_if_can_improve(ctx_t *c, const double *z, int k, double fx, double *f) {
+  int ok[96], n_ok = 0;
+  double sub[4 * 96], fs[96];
+  for (int i = 0; i < k; i++) {
+    ok[i] = can_improve(c, z + 4 * i, fx);
+    n_ok += ok[i];
+  }
+  if (n_ok == k) return evaluate(c, z, k, f);
+  for (int i = 0; i < k; i++) f[i] = INFINITY;
+  if (!n_ok) return 0;
+  int j = 0;
+  for (int i = 0; i < k; i++)
+    if (ok[i]) memcpy(sub + 4 * j++, z + 4 * i, sizeof(double) * 4);
+  if (evaluate(c, sub, n_ok, fs) < 0) return -1;
+  j = 0;
+  for (int i = 0; i < k; i++)
+    if (ok[i]) f[i] = fs[j++];
+  return 0;
+}
+
+/* pattern.walk: move from x by d (iterated projection) while the loss improves */
+static int walk(ctx_t *c, double *x, double *fx, const double *d) {
+  double pts[4 * MAX_LINE], f[MAX_LINE], y[4], t[4];
+  int ok[MAX_LINE];
+  while (!exhausted(c)) {
+    int n = 0;
+    memcpy(y, x, sizeof y);
+    for (int s = 0; s < c->line_batch; s++) {
+      for (int i = 0; i < 4; i++) t[i] = y[i] + d[i];
+      if (project(c, t, y) < 0) return -1;
+      if (same(y, n ? pts + 4 * (n - 1) : x)) break;
+      memcpy(pts + 4 * n++, y, sizeof y);
+    }
+    if (!n) break;
+    int all_ok = 1, first_out = n;
+    for (int i = 0; i < n; i++) {
+      ok[i] = can_improve(c, pts + 4 * i, *fx);
+      if (!ok[i] && all_ok) {
+        all_ok = 0;
+        first_out = i;
+      }
+    }
+    int n_all = n;
+    if (!all_ok) {
+      n = first_out;
+      if (!n) break;
+    }
+    int head = n;
+    for (int i = 0; i < n; i++) {
+      double k[4];
+      key_of(pts + 4 * i, k);
+      if (find(c, k) < 0) {
+        head = i;
+        break;
+      }
+    }
+    int n_f = 0;
+    if (head) {
+      if (evaluate(c, pts, head, f) < 0) return -1;
+      n_f = head;
+    }
+    if (head < n) {
+      int all_improve = 1;
+      for (int i = 0; i < n_f; i++)
+        if (!(f[i] < *fx - IMPROVE)) {
+          all_improve = 0;
+          break;
+        }
+      if (all_improve) {
+        if (evaluate(c, pts + 4 * head, n - head, f + head) < 0) return -1;
+        n_f = n;
+      }
+    }
+    int advanced = 0;
+    for (int i = 0; i < n_f; i++) {
+      if (f[i] < *fx - IMPROVE) {
+        memcpy(x, pts + 4 * i, sizeof(double) * 4);
+        *fx = f[i];
+        advanced++;
+      } else {
+        break;
+      }
+    }
+    (void)n_all;
+    if (advanced < n || n < c->line_batch || !all_ok) break;
+  }
+  return 0;
+}
+
+static const double DIRS[8][4] = {{1.0, 0.0, 0.0, 0.0},  {-1.0, -0.0, -0.0, -0.0}, {0.0, 1.0, 0.0, 0.0},
+                                  {-0.0, -1.0, -0.0, -0.0}, {0.0, 0.0, 1.0, 0.0},  {-0.0, -0.0, -1.0, -0.0},
+                                  {0.0, 0.0, 0.0, 1.0},  {-0.0, -0.0, -0.0, -1.0}};
+
+static int poll_points(const ctx_t *c, const double *x, double m, double *poll) {
+  for (int j = 0; j < 8; j++) {
+    double t[4];
+    for (int i = 0; i < 4; i++) t[i] = x[i] + m * DIRS[j][i];
+    if (project(c, t, poll + 4 * j) < 0) return -1;
+  }
+  return 0;
+}
+
+/* PatternSearcher._search_upon_failure (Algorithm 2, with the speculative refined poll) */
+static int search_upon_failure(ctx_t *c, double *x, double *fx, const double *poll, const double *fp,
+                               int has_next, double m_next, int speculative, int *moved) {
+  double u[4][4], inc[4];
+  for (int k = 0; k < 4; k++) {
+    int a = 2 * k, b = 2 * k + 1;
+    int null_a = same(poll + 4 * a, x), null_b = same(poll + 4 * b, x);
+    if (null_a && null_b) {
+      for (int i = 0; i < 4; i++) u[k][i] = 0.0;
+      inc[k] = INFINITY;
+      continue;
+    }
+    int best = null_a ? b : null_b ? a : (fp[a] <= fp[b] ? a : b);
+    for (int i = 0; i < 4; i++) u[k][i] = poll[4 * best + i] - x[i];
+    inc[k] = fp[best] - *fx;
+  }
+  int order[4] = {0, 1, 2, 3};
+  for (int i = 1; i < 4; i++) { /* stable insertion sort, ascending */
+    int o = order[i], j = i - 1;
+    while (j >= 0 && inc[order[j]] > inc[o]) {
+      order[j + 1] = order[j];
+      j--;
+    }
+    order[j + 1] = o;
+  }
+  double vs[3][4], first[3 * 4], f_first[3];
+  for (int r = 0; r < 3; r++) {
+    int count = 4 - r; /* j + 1 for j = 3, 2, 1 */
+    double t[4];
+    for (int i = 0; i < 4; i++) vs[r][i] = u[order[0]][i];
+    for (int q = 1; q < count; q++)
+      for (int i = 0; i < 4; i++) vs[r][i] = vs[r][i] + u[order[q]][i];
+    for (int i = 0; i < 4; i++) t[i] = x[i] + vs[r][i];
+    if (project(c, t, first + 4 * r) < 0) return -1;
+  }
+  double spec_keys[8 * 4];
+  int n_spec = 0;
+  if (speculative && has_next && c->n_evals + 3 + 8 < c->max_evals) {
+    double spec[8 * 4], batch[11 * 4], fb[11], taken[11 * 4];
+    int n_taken = 0, n_batch = 0;
+    if (poll_points(c, x, m_next, spec) < 0) return -1;
+    for (int r = 0; r < 3; r++) {
+      if (!can_improve(c, first + 4 * r, *fx)) continue;
+      memcpy(batch + 4 * n_batch++, first + 4 * r, sizeof(double) * 4);
+      key_of(first + 4 * r, taken + 4 * n_taken++);
+    }
+    int n_first_ok = n_batch;
+    for (int j = 0; j < 8; j++) {
+      double k[4];
+      key_of(spec + 4 * j, k);
+      int dup = 0;
+      for (int q = 0; q < n_taken; q++) {
+        const double *e = taken + 4 * q;
+        if (e[0] == k[0] && e[1] == k[1] && e[2] == k[2] && e[3] == k[3]) {
+          dup = 1;
+          break;
+        }
+      }
+      if (dup || find(c, k) >= 0) continue;
+      memcpy(taken + 4 * n_taken++, k, sizeof k);
+      memcpy(spec_keys + 4 * n_spec++, k, sizeof k);
+      memcpy(batch + 4 * n_batch++, spec + 4 * j, sizeof(double) * 4);
+    }
+    if (n_batch > n_first_ok && evaluate(c, batch, n_batch, fb) < 0) return -1;
+  }
+  if (evaluate_if_can_improve(c, first, 3, *fx, f_first) < 0) return -1;
+  for (int r = 0; r < 3; r++) {
+    if (f_first[r] < *fx - IMPROVE) {
+      for (int s = 0; s < n_spec; s++) { /* Objective.forget: as if never asked */
+        Py_ssize_t e = find(c, spec_keys + 4 * s);
+        if (e >= 0) {
+          c->cache[e] = c->cache[c->n_cache - 1];
+          c->n_cache--;
+          c->n_evals -= 1;
+        }
+      }
+      memcpy(x, first + 4 * r, sizeof(double) * 4);
+      *fx = f_first[r];
+      if (walk(c, x, fx, vs[r]) < 0) return -1;
+      *moved = 1;
+      return 0;
+    }
+  }
+  *moved = 0;
+  return 0;
+}
+
+static PyObject *run(PyObject *self, PyObject *args) {
+  Py_buffer zsb, zcb, db, czb, ctb, gb, tb;
+  double target, w_t, w_k, mesh, precision, divider;
+  long max_evals, n_evals, n_calls;
+  int line_batch, sufail, speculative;
+  PyObject *fn;
+  if (!PyArg_ParseTuple(args, "y*y*y*dddllldddiiiy*y*Ow*w*", &zsb, &zcb, &db, &target, &w_t, &w_k,
+                        &max_evals, &n_evals, &n_calls, &mesh, &precision, &divider, &line_batch,
+                        &sufail, &speculative, &czb, &ctb, &fn, &gb, &tb))
+    return NULL;
+  PyObject *ret = NULL;
+  ctx_t c;
+  memset(&c, 0, sizeof c);
+  Py_ssize_t n0 = ctb.len / (Py_ssize_t)sizeof(double);
+  if (zsb.len != 4 * (Py_ssize_t)sizeof(double) || zcb.len != 4 * (Py_ssize_t)sizeof(double) ||
+      db.len != 16 * (Py_ssize_t)sizeof(double) || czb.len != 4 * n0 * (Py_ssize_t)sizeof(double) ||
+      line_batch < 1 || line_batch > MAX_LINE || !PyCallable_Check(fn) ||
+      gb.len < 4 * 16 * (Py_ssize_t)sizeof(double) || tb.len * 4 != gb.len) {
+    PyErr_SetString(PyExc_ValueError, "pattern kernel: bad arguments");
+    goto done;
+  }
+  {
+    const double *dom = (const double *)db.buf;
+    memcpy(c.steps, dom, sizeof c.steps);
+    memcpy(c.lo, dom + 4, sizeof c.lo);
+    memcpy(c.hi, dom + 8, sizeof c.hi);
+    c.s_a = dom[12];
+    c.s_b = dom[13];
+    c.p_a = dom[14];
+    c.p_b = dom[15];
+    memcpy(c.zc, zcb.buf, sizeof c.zc);
+    c.target = target;
+    c.w_t = w_t;
+    c.w_k = w_k;
+    c.max_evals = max_evals;
+    c.n_evals = n_evals;
+    c.n_calls = n_calls;
+    c.fn = fn;
+    c.gbuf = (double *)gb.buf;
+    c.tbuf = (double *)tb.buf;
+    c.cap_batch = tb.len / (Py_ssize_t)sizeof(double);
+    if (c.cap_batch > 96) c.cap_batch = 96;
+    c.line_batch = line_batch;
+    const double *cz = (const double *)czb.buf, *ct = (const double *)ctb.buf;
+    for (Py_ssize_t i = 0; i < n0; i++)
+      if (add_entry(&c, cz + 4 * i, ct[i]) < 0) goto done;
+
+    double x[4], fx = 0.0, poll[8 * 4], fp[8], f9[9], b9[9 * 4];
+    int have_fx = 0;
+    memcpy(x, zsb.buf, sizeof x);
+    double m = mesh;
+    long n_iter = 0;
+    const double floor_m = precision * (1.0 - 1e-9);
+    while (m >= floor_m && !exhausted(&c)) {
+      n_iter++;
+      if (poll_points(&c, x, m, poll) < 0) goto done;
+      if (!have_fx) {
+        memcpy(b9, x, sizeof x);
+        memcpy(b9 + 4, poll, sizeof poll);
+        if (evaluate(&c, b9, 9, f9) < 0) goto done;
+        fx = f9[0];
+        memcpy(fp, f9 + 1, sizeof fp);
+        have_fx = 1;
+      } else if (sufail) {
+        if (evaluate(&c, poll, 8, fp) < 0) goto done;
+      } else {
+        if (evaluate_if_can_improve(&c, poll, 8, fx, fp) < 0) goto done;
+      }
+      int j = 0;
+      for (int i = 1; i < 8; i++)
+        if (fp[i] < fp[j]) j = i;
+      if (fp[j] < fx - IMPROVE) {
+        double d[4];
+        for (int i = 0; i < 4; i++) d[i] = poll[4 * j + i] - x[i];
+        memcpy(x, poll + 4 * j, sizeof x);
+        fx = fp[j];
+        if (walk(&c, x, &fx, d) < 0) goto done;
+        continue;
+      }
+      if (sufail && !exhausted(&c)) {
+        double m_next = m / divider;
+        int nxt = m_next >= floor_m, moved = 0;
+        if (search_upon_failure(&c, x, &fx, poll, fp, nxt, m_next, speculative, &moved) < 0) goto done;
+        if (moved) continue;
+      }
+      m /= divider;
+    }
+    PyObject *keys = PyBytes_FromStringAndSize(NULL, c.n_cache * 4 * (Py_ssize_t)sizeof(double));
+    PyObject *thr = PyBytes_FromStringAndSize(NULL, c.n_cache * (Py_ssize_t)sizeof(double));
+    if (!keys || !thr) {
+      Py_XDECREF(keys);
+      Py_XDECREF(thr);
+      goto done;
+    }
+    double *kp = (double *)PyBytes_AS_STRING(keys), *tp = (double *)PyBytes_AS_STRING(thr);
+    for (Py_ssize_t i = 0; i < c.n_cache; i++) {
+      memcpy(kp + 4 * i, c.cache[i].k, sizeof(double) * 4);
+      tp[i] = c.cache[i].t;
+    }
+    ret = Py_BuildValue("(ddddlllNN)", x[0], x[1], x[2], x[3], n_iter, c.n_evals, c.n_calls, keys, thr);
+  }
+done:
+  free(c.cache);
+  PyBuffer_Release(&zsb);
+  PyBuffer_Release(&zcb);
+  PyBuffer_Release(&db);
+  PyBuffer_Release(&czb);
+  PyBuffer_Release(&ctb);
+  PyBuffer_Release(&gb);
+  PyBuffer_Release(&tb);
+  return ret;
+}
+
+static PyMethodDef methods[] = {
+    {"run", run, METH_VARARGS, "HJPS / GPS on the Objective's arithmetic (see the module comment)."},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_pattern",
+                                    "HJPS and GPS loop in C (controllers/inverse/_pattern.c).", -1, methods};
+
+PyMODINIT_FUNC PyInit__pattern(void) { return PyModule_Create(&module); }

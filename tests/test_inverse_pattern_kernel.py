@@ -1,0 +1,196 @@
+"""HJPS / GPS: the compiled loop against the Python loop, and the searchers' thrust memo.
+
+The compiled loop (``controllers/inverse/_pattern.c``) repeats the Python loop's
+arithmetic in its order, so both must give the same bits: gaits, losses, evaluation and
+call counts, iterations, and the Objective's cache afterwards. The thrust memo
+(``Searcher.memo``) answers gaits its model has already computed: same losses and
+``n_evals``, fewer forward calls.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from finsim import gait as gait_mod
+from finsim.controllers.inverse import loss as loss_mod
+from finsim.controllers.inverse import make_searcher, pattern
+from finsim.experiment import synthetic
+from test_inverse import SurfaceModel
+
+needs_kernel = pytest.mark.skipif(pattern._pattern is None, reason="controllers/inverse/_pattern.c not built")
+
+
+class InvariantSurface(SurfaceModel):
+    """SurfaceModel (elementwise numpy: a gait's value never depends on its batch), declared so."""
+
+    batch_invariant = True
+
+
+def _fields(r):
+    return (r.gait.tobytes(), r.thrust_n, r.loss, r.thrust_loss_n, r.kinematic_loss, r.efficiency_loss,
+            r.n_evals, r.n_calls, r.start_loss, r.n_iterations)
+
+
+def _requests(n=25):
+    return [synthetic.synthetic_requests(dt, n, np.random.default_rng([7, k]), -1.2, 1.2)
+            for k, dt in enumerate((0.3, 1.2))]
+
+
+def _chains(searcher, weights=(0.5, 0.9, 0.95, 1.0)):
+    out = []
+    for w_t in weights:
+        for reqs in _requests():
+            cur = synthetic.INITIAL_GAIT.copy()
+            for t in reqs:
+                r = searcher.search(float(t), cur, w_t, 1 - w_t)
+                out.append(r)
+                cur = r.gait
+    return out
+
+
+@pytest.fixture(scope="module")
+def lstm():
+    from finsim.surrogate import load_default
+
+    return load_default()
+
+
+OPTIONS = [
+    ("gps", {}),
+    ("gps", {"speculative_poll": True}),
+    ("hjps", {}),
+    ("gps", {"max_evals": 30, "speculative_poll": True}),
+    ("hjps", {"max_evals": 20}),
+    ("gps", {"start": "current"}),
+    ("gps", {"reversal": "free-turn", "line_batch": 1}),
+    ("hjps", {"mesh": 2.0, "precision": 0.1, "mesh_divider": 3.0}),
+]
+
+
+@needs_kernel
+@pytest.mark.parametrize("name,opts", OPTIONS)
+def test_compiled_loop_gives_the_python_loops_answers_with_the_lstm(lstm, name, opts):
+    fast = _chains(make_searcher(name, lstm, kernel=True, **opts))
+    slow = _chains(make_searcher(name, lstm, kernel=False, **opts))
+    assert len(fast) == 200
+    for a, b in zip(fast, slow):
+        assert _fields(a) == _fields(b)
+
+
+@needs_kernel
+@pytest.mark.parametrize("name", ["gps", "hjps"])
+def test_compiled_loop_leaves_the_objective_as_the_python_loop_does(name):
+    """The cache (keys and thrusts, after the speculative poll's forgetting), n_evals and
+    n_calls after _run, on a model without a memo (SurfaceModel declares no invariance)."""
+    fast = make_searcher(name, SurfaceModel(), kernel=True, speculative_poll=True)
+    slow = make_searcher(name, SurfaceModel(), kernel=False, speculative_poll=True)
+    assert fast.memo is None and slow.memo is None
+    for w_t in (0.0, 0.9, 1.0):
+        for reqs in _requests(15):
+            cur = synthetic.INITIAL_GAIT.copy()
+            for t in reqs:
+                objs = []
+                for s in (fast, slow):
+                    obj = s.objective(float(t), cur, w_t, 1 - w_t)
+                    s.choose_start(obj)
+                    z, n_iter = s._run(obj, np.random.default_rng(0))
+                    objs.append((obj, z, n_iter))
+                (of, zf, itf), (os_, zs, its) = objs
+                np.testing.assert_array_equal(zf, zs)
+                assert itf == its and of.n_evals == os_.n_evals and of.n_calls == os_.n_calls
+                assert of._cache.keys() == os_._cache.keys()
+                assert all(of._cache[k][0] == os_._cache[k][0] for k in of._cache)
+                cur = slow.search(float(t), cur, w_t, 1 - w_t).gait
+
+
+@needs_kernel
+def test_compiled_loop_raises_the_python_loops_error_for_a_non_finite_thrust():
+    class Broken(SurfaceModel):
+        def mean_thrust_n(self, gaits):
+            out = super().mean_thrust_n(gaits)
+            if len(self.batches) > 2:
+                out[0] = np.nan
+            return out
+
+    msgs = []
+    for kernel in (True, False):
+        s = make_searcher("gps", Broken(), kernel=kernel, start="current")
+        with pytest.raises(ValueError) as exc:
+            s.search(0.8, synthetic.INITIAL_GAIT, 0.9, 0.1)
+        msgs.append(str(exc.value))
+    assert msgs[0] == msgs[1] and "mean_thrust_n" in msgs[0]
+
+
+def test_kernel_option_is_checked(monkeypatch):
+    with pytest.raises(ValueError, match="kernel = 'yes'"):
+        make_searcher("gps", SurfaceModel(), kernel="yes")
+    monkeypatch.setattr(pattern, "_pattern", None)
+    with pytest.raises(ValueError, match="kernel=True needs"):
+        make_searcher("gps", SurfaceModel(), kernel=True)
+    assert make_searcher("gps", SurfaceModel()).kernel is False  # auto: the Python loop
+
+
+@pytest.mark.parametrize("name", ["gps", "hjps", "mc", "map"])
+def test_memo_keeps_answers_and_evaluations_and_saves_calls(name):
+    with_memo = make_searcher(name, InvariantSurface())
+    without = make_searcher(name, InvariantSurface())
+    without.memo = None
+    assert with_memo.memo == {}
+    a, b = _chains(with_memo, (0.9, 1.0)), _chains(without, (0.9, 1.0))
+    for ra, rb in zip(a, b):
+        np.testing.assert_array_equal(ra.gait, rb.gait)
+        assert (ra.loss, ra.thrust_n, ra.n_evals) == (rb.loss, rb.thrust_n, rb.n_evals)
+        assert ra.n_calls <= rb.n_calls
+    if name != "map":  # map's calls always hold new Newton steps: it saves gaits, not calls
+        assert sum(r.n_calls for r in a) < sum(r.n_calls for r in b)
+    # the model was asked fewer gaits in all: the memo answered the rest
+    assert sum(with_memo.forward_model.batches) < sum(without.forward_model.batches)
+
+
+def test_chained_searches_answer_their_current_gait_from_the_memo():
+    """The current gait is the last answer: its evaluation (the start) needs no forward call
+    when the round trip gait -> normalised motor command gives the evaluated bits again
+    (the memo is keyed by the exact gait), which is most of the time; the value is the
+    model's own either way."""
+    model = InvariantSurface()
+    s = make_searcher("gps", model, start="current")
+    cur, hits = synthetic.INITIAL_GAIT.copy(), 0
+    requests = _requests(40)[1]
+    for t in requests:
+        obj = s.objective(float(t), cur, 0.9, 0.1)
+        gait = obj.z_start * np.asarray(gait_mod.STEP_SIZES)
+        gait[1] = abs(gait[1])
+        known = gait.tobytes() in s.memo
+        loss = obj.evaluate(obj.z_start[None])[0]
+        assert obj.n_calls == (0 if known else 1) and obj.n_evals == 1
+        hits += known
+        ref = loss_mod.Objective(SurfaceModel(), float(t), cur, 0.9, 0.1)
+        assert ref.evaluate(ref.z_start[None])[0] == loss
+        cur = s.search(float(t), cur, 0.9, 0.1).gait
+    assert hits >= len(requests) // 2
+
+
+def test_memo_is_bounded_and_stays_correct(monkeypatch):
+    monkeypatch.setattr(loss_mod, "MEMO_SIZE", 64)
+    s = make_searcher("gps", InvariantSurface())
+    ref = make_searcher("gps", InvariantSurface())
+    ref.memo = None
+    for ra, rb in zip(_chains(s, (0.95,)), _chains(ref, (0.95,))):
+        assert ra.loss == rb.loss
+        assert len(s.memo) <= 64
+    model = InvariantSurface()
+    for gait_bytes, t in list(s.memo.items())[:20]:  # every kept value is the model's own
+        g = np.frombuffer(gait_bytes).reshape(1, 4)
+        assert model.mean_thrust_n(g)[0] == t
+
+
+def test_memo_only_for_batch_invariant_models_and_without_power(lstm):
+    assert lstm.batch_invariant is (lstm._fused is not None)
+    assert make_searcher("gps", lstm.with_backend("lean")).memo is None
+    assert make_searcher("gps", SurfaceModel()).memo is None
+    s = make_searcher("gps", InvariantSurface())
+    assert s.objective(0.5, synthetic.INITIAL_GAIT, 0.9, 0.1).memo is s.memo
+    powered = InvariantSurface(with_power=True)
+    sp = make_searcher("gps", powered)
+    assert sp.objective(0.5, synthetic.INITIAL_GAIT, 0.8, 0.1, 0.1).memo is None  # power is not memoised
