@@ -74,6 +74,22 @@ def test_a_gait_gets_the_same_bits_in_any_batch(shipped):
 
 
 @needs_kernel
+def test_batch_invariance_the_memo_relies_on(shipped):
+    """The searchers' thrust memo (``Searcher.memo``) reuses a gait's value from another
+    batch, so every block size (the 4-, 3-, 2- and 1-gait blocks and the one-gait wide
+    path) must give each gait the same bits: 40 gaits split into batches of 1..12 and
+    at every offset within a block."""
+    g = _in_domain(40, np.random.default_rng(11))
+    model = shipped.with_backend("fused")
+    assert model.batch_invariant
+    whole = model.mean_thrust_n(g)
+    for size in range(1, 13):
+        for start in range(0, size):
+            parts = [model.mean_thrust_n(g[i:i + size]) for i in range(start, len(g), size)]
+            np.testing.assert_array_equal(np.concatenate([whole[:start]] + parts), whole)
+
+
+@needs_kernel
 @pytest.mark.skipif(fused.available() and not fused.preferred(),
                     reason="kernel built without AVX-512: auto does not use it")
 def test_auto_uses_the_kernel_for_means_and_lean_or_onnx_for_histories(shipped):
