@@ -15,14 +15,25 @@
  *
  * the n_top smallest a[i] in ascending order (ties: lower index first) and the greedy
  * choice of up to n_starts of them at least sqrt(min_sep2) apart (squared distance
- * ((d0^2 + d1^2) + d2^2) + d3^2); and the points with L_t <= tol (ascending index) with
- * their L_k, from which the caller picks the nearest with numpy's own argpartition (on
- * the grid, points at equal distance from the current gait are common, and numpy breaks
- * such ties its own way). A tie among the n_top + 1 smallest a[i] is reported, and the
- * caller then takes the numpy path (numpy's argpartition orders ties its own way too).
- * The map comes sorted by thrust, so the points are visited in ascending L_t from the
- * target's place and the visit stops where w_t L_t alone exceeds the ranked losses: the
- * result is that of a pass over all points, for a fraction of the reads.
+ * ((d0^2 + d1^2) + d2^2) + d3^2); and the n_nearest points of least L_k among those with
+ * L_t <= tol, in ascending L_k.
+ *
+ * Ties. numpy's argpartition orders (and at the boundary picks) equal values its own way
+ * (introselect, SIMD-dispatched), and on the grid points at equal distance from the current
+ * gait are common. So a tie among the ranked losses is reported, and the caller takes the
+ * numpy path, only where it can change the choice: at a ranked position the greedy choice
+ * looked at (and its neighbour); ties further down leave the looked-at prefix the same. For
+ * the nearest points: if the n_nearest + 1 smallest L_k are distinct the choice is unique and
+ * made here; otherwise the caller gets all points with L_t <= tol in map-index order with
+ * their L_k (numpy's flatnonzero order) and applies numpy's own argpartition to them.
+ *
+ * Pruning (the result is that of a pass over all m points, for a fraction of the reads):
+ * the ranked losses visit the map in boxes of grid nodes (ThrustMap.blocks) in ascending
+ * order of a lower bound of a over the box (from its thrust range and its distance from
+ * z_c, less a margin for rounding), stopping where the bound exceeds the largest ranked
+ * loss; within a box the points are sorted by thrust and visited outwards from the target
+ * while w_t L_t alone does not exceed it. The points with L_t <= tol are a contiguous run
+ * of the map sorted by thrust.
  *
  * The dot product's order is the one OpenBLAS's matrix-vector kernel gives numpy's
  * ``z @ z_c`` for 4 columns (the two halves of a 4-vector added pairwise; equal bits on
@@ -32,18 +43,23 @@
  * Another BLAS may round z @ z_c otherwise; then the two paths can order such ties
  * differently (the chosen points are the map's own values either way).
  *
- * choose(T, Z, zsq, orig, target, zc0..zc3, czc, w_t, w_k, n_top, n_starts, min_sep2, tol,
- *        out, near_idx, near_lk) -> (n_out, n_near, tie)
+ * choose(T, Z, zsq, orig, mZ, mzsq, bT, bZ, bzsq, borig, bstart, bbox, radius, target,
+ *        zc0..zc3, czc, w_t, w_k, n_top, n_starts, min_sep2, tol, n_nearest, out, near_idx, near_lk)
+ *   -> (n_out, n_near, tie, near_full)
  *   T (m,) ascending, zsq (m,) and Z (m, 4) in the same order, float64 C-contiguous; orig
- *   int64 (m,): each point's map index; out int64 (>= n_starts): map indices; near_idx
- *   int64 (2 m,) scratch, on return its first n_near entries the map indices of the points
- *   with L_t <= tol, ascending, near_lk float64 (m,) their L_k.
+ *   int64 (m,): each point's map index; mZ, mzsq: Z and zsq in map order; bT, bZ, bzsq,
+ *   borig: the same in block order, block b at bstart[b] .. bstart[b + 1] - 1 (int64 (b + 1,)),
+ *   bbox (b, 10): its (T min, T max, z min (4), z max (4)); radius: max |z| (steps); out int64
+ *   (>= n_starts): map indices; near_idx int64 (m,), near_lk float64 (m,): on return the
+ *   n_near nearest map indices in order (near_full false), or all n_near points with
+ *   L_t <= tol in map-index order and their L_k (near_full true: tied L_k).
  * Compiled with -fno-math-errno so that sqrt vectorises (no effect on its values).
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 #include <math.h>
 #include <stdint.h>
+#include <stdlib.h>
 
 #define MAX_TOP 256
 
@@ -53,33 +69,62 @@ static inline int pair_gt(double va, int64_t ia, double vb, int64_t ib) {
   return va > vb || (va == vb && ia > ib);
 }
 
-static int cmp_pair_index(const void *a, const void *b) {
-  int64_t ia = *(const int64_t *)a, ib = *(const int64_t *)b;
-  return (ia > ib) - (ia < ib);
+/* A min-heap of blocks by lower bound (the block visit's order). */
+static void block_sift_down(double *lb, int64_t *id, Py_ssize_t n, Py_ssize_t k) {
+  for (;;) {
+    Py_ssize_t l = 2 * k + 1, r = l + 1, small = k;
+    if (l < n && lb[l] < lb[small]) small = l;
+    if (r < n && lb[r] < lb[small]) small = r;
+    if (small == k) return;
+    double tv = lb[k]; lb[k] = lb[small]; lb[small] = tv;
+    int64_t ti = id[k]; id[k] = id[small]; id[small] = ti;
+    k = small;
+  }
+}
+
+/* The map point at position j of the arrays Z, zsq: its L_k from z_c (the numpy path's bits). */
+static inline double point_lk(const double *Z, const double *zsq, Py_ssize_t j, double c0, double c1,
+                              double c2, double c3, double czc) {
+  const double *z = Z + 4 * j;
+  double dot = (z[0] * c0 + z[2] * c2) + (z[1] * c1 + z[3] * c3);
+  double d2 = (zsq[j] - 2.0 * dot) + czc;
+  return sqrt(d2 > 0.0 ? d2 : 0.0);
 }
 
 static PyObject *choose(PyObject *self, PyObject *args) {
-  Py_buffer tb, zb, sb, xb, ob, nib, nlb;
-  double target, c0, c1, c2, c3, czc, w_t, w_k, min_sep2, tol;
-  int n_top, n_starts;
-  if (!PyArg_ParseTuple(args, "y*y*y*y*ddddddddiiddw*w*w*", &tb, &zb, &sb, &xb, &target, &c0, &c1, &c2,
-                        &c3, &czc, &w_t, &w_k, &n_top, &n_starts, &min_sep2, &tol, &ob, &nib, &nlb))
+  Py_buffer tb, zb, sb, xb, mzb, msb, btb, bzb, bsb, bxb, bstb, bbb, ob, nib, nlb;
+  double target, c0, c1, c2, c3, czc, w_t, w_k, min_sep2, tol, radius;
+  int n_top, n_starts, n_nearest;
+  if (!PyArg_ParseTuple(args, "y*y*y*y*y*y*y*y*y*y*y*y*dddddddddiiddiw*w*w*", &tb, &zb, &sb, &xb, &mzb, &msb, &btb, &bzb, &bsb,
+                        &bxb, &bstb, &bbb, &radius, &target, &c0, &c1, &c2, &c3, &czc, &w_t, &w_k, &n_top,
+                        &n_starts, &min_sep2, &tol, &n_nearest, &ob, &nib, &nlb))
     return NULL;
   PyObject *ret = NULL;
+  double *blb = NULL;
+  int64_t *bid = NULL;
   Py_ssize_t m = tb.len / (Py_ssize_t)sizeof(double);
+  Py_ssize_t nb = bstb.len / (Py_ssize_t)sizeof(int64_t) - 1;
   if (zb.len < m * 4 * (Py_ssize_t)sizeof(double) || sb.len < m * (Py_ssize_t)sizeof(double) ||
-      xb.len < m * (Py_ssize_t)sizeof(int64_t) || n_top < 0 || n_top >= MAX_TOP || n_starts < 0 ||
+      xb.len < m * (Py_ssize_t)sizeof(int64_t) || mzb.len < zb.len || msb.len < sb.len || btb.len != tb.len || bzb.len < zb.len || bsb.len < sb.len ||
+      bxb.len < xb.len || nb < 0 || bbb.len < nb * 10 * (Py_ssize_t)sizeof(double) ||
+      n_top < 0 || n_top >= MAX_TOP || n_starts < 0 || n_nearest < 0 ||
       ob.len < (Py_ssize_t)n_starts * (Py_ssize_t)sizeof(int64_t) ||
-      nib.len < 2 * m * (Py_ssize_t)sizeof(int64_t) || nlb.len < m * (Py_ssize_t)sizeof(double)) {
+      nib.len < m * (Py_ssize_t)sizeof(int64_t) || nlb.len < m * (Py_ssize_t)sizeof(double)) {
     PyErr_SetString(PyExc_ValueError, "choose: bad buffer sizes or counts");
     goto done;
   }
   {
     /* T ascending (the map sorted by thrust), Z and zsq in that order, orig[j] the map
-     * index of sorted point j. */
+     * index of sorted point j; bT, bZ, bzsq, borig the same points in block order, block b
+     * at positions bstart[b] .. bstart[b + 1] - 1 with its bounds bbox[b] = (T min, T max,
+     * z min (4), z max (4)). */
     const double *T = (const double *)tb.buf, *Z = (const double *)zb.buf, *zsq = (const double *)sb.buf;
     const int64_t *orig = (const int64_t *)xb.buf;
-    int64_t *out = (int64_t *)ob.buf, *near_pairs = (int64_t *)nib.buf;  /* (orig index, sorted pos) */
+    const double *mZ = (const double *)mzb.buf, *mzsq = (const double *)msb.buf;
+    const double *bT = (const double *)btb.buf, *bZ = (const double *)bzb.buf, *bzsq = (const double *)bsb.buf;
+    const int64_t *borig = (const int64_t *)bxb.buf, *bstart = (const int64_t *)bstb.buf;
+    const double *bbox = (const double *)bbb.buf;
+    int64_t *out = (int64_t *)ob.buf, *near_pairs = (int64_t *)nib.buf;  /* map indices */
     double *near_lk = (double *)nlb.buf;
     double top_v[MAX_TOP];
     int64_t top_i[MAX_TOP], top_j[MAX_TOP];
@@ -87,61 +132,162 @@ static PyObject *choose(PyObject *self, PyObject *args) {
     Py_ssize_t n_near = 0;
     if (n_top > m) n_top = (int)m;
     int cap = n_top < m ? n_top + 1 : n_top;  /* one more: a tie at the boundary is seen */
-    /* Visit the points in ascending L_t, outwards from the target's place in T: a = w_t L_t
-     * + w_k L_k >= w_t L_t (a non-negative addend never rounds below), so once the next
-     * point's w_t L_t exceeds the heap's largest loss and its L_t exceeds tol, no later
-     * point can enter either list. */
-    Py_ssize_t lo = 0, hi = m;
-    while (lo < hi) {
-      Py_ssize_t mid = lo + (hi - lo) / 2;
-      if (T[mid] < target) lo = mid + 1; else hi = mid;
-    }
-    Py_ssize_t left = lo - 1, right = lo;
-    while (left >= 0 || right < m) {
-      Py_ssize_t j;
-      double lt_l = left >= 0 ? fabs(target - T[left]) : INFINITY;
-      double lt_r = right < m ? fabs(target - T[right]) : INFINITY;
-      if (lt_l <= lt_r) j = left--; else j = right++;
-      double lt = lt_l <= lt_r ? lt_l : lt_r;
-      double wl = w_t * lt;
-      if (lt > tol && (cap == 0 || (n_t == cap && wl > top_v[0]))) break;
-      const double *z = Z + 4 * j;
-      double dot = (z[0] * c0 + z[2] * c2) + (z[1] * c1 + z[3] * c3);
-      double d2 = (zsq[j] - 2.0 * dot) + czc;
-      double lk = sqrt(d2 > 0.0 ? d2 : 0.0);
-      double a = wl + w_k * lk;
-      int64_t i = orig[j];
-      if (cap && (n_t < cap || pair_gt(top_v[0], top_i[0], a, i))) {
-        /* the heap keeps (loss, map index); the sorted position rides along */
-        if (n_t == cap) {
-          top_v[0] = a; top_i[0] = i; top_j[0] = j;
-          for (int k = 0;;) {  /* sift down */
-            int l = 2 * k + 1, r = l + 1, big = k;
-            if (l < n_t && pair_gt(top_v[l], top_i[l], top_v[big], top_i[big])) big = l;
-            if (r < n_t && pair_gt(top_v[r], top_i[r], top_v[big], top_i[big])) big = r;
-            if (big == k) break;
-            double tv = top_v[k]; top_v[k] = top_v[big]; top_v[big] = tv;
-            int64_t ti = top_i[k]; top_i[k] = top_i[big]; top_i[big] = ti;
-            int64_t tj = top_j[k]; top_j[k] = top_j[big]; top_j[big] = tj;
-            k = big;
-          }
-        } else {
-          int k = n_t++;
-          top_v[k] = a; top_i[k] = i; top_j[k] = j;
-          while (k > 0) {  /* sift up */
-            int p = (k - 1) / 2;
-            if (!pair_gt(top_v[k], top_i[k], top_v[p], top_i[p])) break;
-            double tv = top_v[k]; top_v[k] = top_v[p]; top_v[p] = tv;
-            int64_t ti = top_i[k]; top_i[k] = top_i[p]; top_i[p] = ti;
-            int64_t tj = top_j[k]; top_j[k] = top_j[p]; top_j[p] = tj;
-            k = p;
+    for (Py_ssize_t b = 0; b < nb; b++)
+      if (bstart[b] < 0 || bstart[b] > bstart[b + 1] || bstart[b + 1] > m) {
+        PyErr_SetString(PyExc_ValueError, "choose: bad block starts");
+        goto done;
+      }
+    /* 1. The ranked losses: the cap smallest (a, map index) pairs over all points, visiting
+     * the blocks in ascending lower bound of their a and stopping where the bound exceeds the
+     * heap's largest loss (no later point can enter: its a >= the bound). The heap ends with
+     * the same pairs as a pass over every point, in any order of visit.
+     *
+     * The bound: a = w_t L_t + w_k L_k with L_t >= the distance of the target from the
+     * block's thrust range (exactly, in floats: rounding is monotone) and L_k >= the
+     * distance of z_c from the block's box less the rounding of L_k's formula (|z|^2 - 2 z.z_c
+     * + |z_c|^2 loses at most a few ulp of (|z| + |z_c|)^2; 1e-14 of it is ~15 times that),
+     * then shrunk by 1e-9 for the rounding of the bound's own arithmetic. */
+    if (cap && nb) {
+      blb = (double *)malloc((size_t)nb * sizeof(double));
+      bid = (int64_t *)malloc((size_t)nb * sizeof(int64_t));
+      if (!blb || !bid) {
+        PyErr_NoMemory();
+        goto done;
+      }
+      double rc = radius + sqrt(czc);
+      double err2 = 1e-14 * rc * rc;
+      double c[4] = {c0, c1, c2, c3};
+      for (Py_ssize_t b = 0; b < nb; b++) {
+        const double *bb = bbox + 10 * b;
+        double dt = bb[0] - target;
+        if (target - bb[1] > dt) dt = target - bb[1];
+        if (dt < 0.0) dt = 0.0;
+        double dk2 = 0.0;
+        for (int a = 0; a < 4; a++) {
+          double e = bb[2 + a] - c[a];
+          if (c[a] - bb[6 + a] > e) e = c[a] - bb[6 + a];
+          if (e > 0.0) dk2 += e * e;
+        }
+        dk2 -= err2;
+        double dk = dk2 > 0.0 ? sqrt(dk2) : 0.0;
+        blb[b] = (w_t * dt + w_k * dk) * (1.0 - 1e-9);
+        bid[b] = b;
+      }
+      for (Py_ssize_t k = nb / 2; k-- > 0;) block_sift_down(blb, bid, nb, k);
+      Py_ssize_t n_heap = nb;
+      while (n_heap > 0) {
+        if (n_t == cap && blb[0] > top_v[0]) break;
+        int64_t b = bid[0];
+        blb[0] = blb[n_heap - 1];
+        bid[0] = bid[n_heap - 1];
+        n_heap--;
+        block_sift_down(blb, bid, n_heap, 0);
+        /* within the block the points are sorted by thrust: from the target's place
+         * outwards in ascending L_t, up to where w_t L_t alone exceeds the heap's largest */
+        Py_ssize_t lo = bstart[b], hi = bstart[b + 1], end = hi;
+        while (lo < hi) {
+          Py_ssize_t mid = lo + (hi - lo) / 2;
+          if (bT[mid] < target) lo = mid + 1; else hi = mid;
+        }
+        Py_ssize_t left = lo - 1, right = lo;
+        while (left >= bstart[b] || right < end) {
+          double lt_l = left >= bstart[b] ? fabs(target - bT[left]) : INFINITY;
+          double lt_r = right < end ? fabs(target - bT[right]) : INFINITY;
+          Py_ssize_t j;
+          double lt;
+          if (lt_l <= lt_r) { j = left--; lt = lt_l; } else { j = right++; lt = lt_r; }
+          double wl = w_t * lt;
+          if (n_t == cap && wl > top_v[0]) break;  /* a >= wl, and so for the rest of the block */
+          double a = wl + w_k * point_lk(bZ, bzsq, j, c0, c1, c2, c3, czc);
+          int64_t i = borig[j];
+          if (n_t < cap || pair_gt(top_v[0], top_i[0], a, i)) {
+            /* the heap keeps (loss, map index); the block-order position rides along */
+            if (n_t == cap) {
+              top_v[0] = a; top_i[0] = i; top_j[0] = j;
+              for (int k = 0;;) {  /* sift down */
+                int l = 2 * k + 1, r = l + 1, big = k;
+                if (l < n_t && pair_gt(top_v[l], top_i[l], top_v[big], top_i[big])) big = l;
+                if (r < n_t && pair_gt(top_v[r], top_i[r], top_v[big], top_i[big])) big = r;
+                if (big == k) break;
+                double tv = top_v[k]; top_v[k] = top_v[big]; top_v[big] = tv;
+                int64_t ti = top_i[k]; top_i[k] = top_i[big]; top_i[big] = ti;
+                int64_t tj = top_j[k]; top_j[k] = top_j[big]; top_j[big] = tj;
+                k = big;
+              }
+            } else {
+              int k = n_t++;
+              top_v[k] = a; top_i[k] = i; top_j[k] = j;
+              while (k > 0) {  /* sift up */
+                int p = (k - 1) / 2;
+                if (!pair_gt(top_v[k], top_i[k], top_v[p], top_i[p])) break;
+                double tv = top_v[k]; top_v[k] = top_v[p]; top_v[p] = tv;
+                int64_t ti = top_i[k]; top_i[k] = top_i[p]; top_i[p] = ti;
+                int64_t tj = top_j[k]; top_j[k] = top_j[p]; top_j[p] = tj;
+                k = p;
+              }
+            }
           }
         }
       }
-      if (lt <= tol) {
-        near_pairs[2 * n_near] = i;
-        near_pairs[2 * n_near + 1] = j;
-        near_lk[n_near++] = lk;  /* reordered below */
+    }
+    /* 2. The points with L_t <= tol: a contiguous run of the thrust-sorted map around the
+     * target's place (fl(|target - T|) is monotone on either side of the target). The caller
+     * wants the n_nearest of them of least L_k, in ascending L_k, as numpy's argpartition
+     * and stable argsort pick them from the run in map-index order: when the n_nearest + 1
+     * smallest L_k (all of them if fewer) are distinct, that choice is the unique one and is
+     * made here (sel: ascending (L_k, map index) pairs, kept while walking); otherwise numpy's
+     * introselect breaks the ties its own way and the caller gets the whole run. */
+    int near_full = 0;
+    if (n_nearest > 0) {
+      Py_ssize_t lo = 0, hi = m;
+      while (lo < hi) {
+        Py_ssize_t mid = lo + (hi - lo) / 2;
+        if (T[mid] < target) lo = mid + 1; else hi = mid;
+      }
+      Py_ssize_t first = lo, last_j = lo;  /* the run: first .. last_j - 1 */
+      while (first > 0 && fabs(target - T[first - 1]) <= tol) first--;
+      while (last_j < m && fabs(target - T[last_j]) <= tol) last_j++;
+      n_near = last_j - first;
+      int k_sel = n_nearest + 1 <= MAX_TOP ? n_nearest + 1 : 0;
+      double sel_v[MAX_TOP];
+      int64_t sel_i[MAX_TOP];
+      int n_sel = 0;
+      if (k_sel) {
+        for (Py_ssize_t j = first; j < last_j; j++) {
+          double v = point_lk(Z, zsq, j, c0, c1, c2, c3, czc);
+          if (n_sel == k_sel && !(v < sel_v[n_sel - 1])) continue;  /* an equal value: the same multiset */
+          int k = n_sel < k_sel ? n_sel++ : n_sel - 1;
+          while (k > 0 && v < sel_v[k - 1]) {  /* insertion: sel_v ascending */
+            sel_v[k] = sel_v[k - 1]; sel_i[k] = sel_i[k - 1];
+            k--;
+          }
+          sel_v[k] = v; sel_i[k] = orig[j];
+        }
+        for (int k = 1; k < n_sel; k++)
+          if (sel_v[k] == sel_v[k - 1]) near_full = 1;
+      } else {
+        near_full = 1;
+      }
+      if (!near_full) {
+        int n_keep = n_sel < n_nearest ? n_sel : n_nearest;
+        for (int k = 0; k < n_keep; k++) near_pairs[k] = sel_i[k];
+        n_near = n_keep;
+      } else {  /* the run in map-index order (numpy's flatnonzero order): a bit per map point */
+        Py_ssize_t n_words = (m + 63) / 64;
+        uint64_t *bits = (uint64_t *)calloc((size_t)n_words, sizeof(uint64_t));
+        if (!bits) {
+          PyErr_NoMemory();
+          goto done;
+        }
+        for (Py_ssize_t j = first; j < last_j; j++) bits[orig[j] >> 6] |= (uint64_t)1 << (orig[j] & 63);
+        Py_ssize_t q = 0;
+        for (Py_ssize_t w = 0; w < n_words; w++)
+          for (uint64_t word = bits[w]; word; word &= word - 1) {
+            int64_t i = 64 * w + __builtin_ctzll(word);
+            near_pairs[q] = i;
+            near_lk[q++] = point_lk(mZ, mzsq, i, c0, c1, c2, c3, czc);
+          }
+        free(bits);
       }
     }
     /* The heap in ascending (loss, index) order (selection: n_t <= MAX_TOP). */
@@ -153,17 +299,15 @@ static PyObject *choose(PyObject *self, PyObject *args) {
       int64_t ti = top_i[a0]; top_i[a0] = top_i[best]; top_i[best] = ti;
       int64_t tj = top_j[a0]; top_j[a0] = top_j[best]; top_j[best] = tj;
     }
-    int tie = 0;
-    for (int j = 1; j < n_t; j++)
-      if (top_v[j] == top_v[j - 1]) tie = 1;
-    if (n_t > n_top) n_t = n_top;
-    int n_out = 0;
+    int n_rank = n_t > n_top ? n_top : n_t;
+    int n_out = 0, last = -1;  /* last: the last ranked position the greedy choice looks at */
     int64_t out_j[MAX_TOP];
-    for (int j = 0; j < n_t && n_out < n_starts; j++) {
-      const double *a = Z + 4 * top_j[j];
+    for (int j = 0; j < n_rank && n_out < n_starts; j++) {
+      const double *a = bZ + 4 * top_j[j];
       int ok = 1;
+      last = j;
       for (int c = 0; c < n_out && ok; c++) {
-        const double *b = Z + 4 * out_j[c];
+        const double *b = bZ + 4 * out_j[c];
         double d0 = a[0] - b[0], d1 = a[1] - b[1], dd2 = a[2] - b[2], d3 = a[3] - b[3];
         if (((d0 * d0 + d1 * d1) + dd2 * dd2) + d3 * d3 < min_sep2) ok = 0;
       }
@@ -172,23 +316,30 @@ static PyObject *choose(PyObject *self, PyObject *args) {
         out[n_out++] = top_i[j];
       }
     }
-    /* The points within tol in map-index order (numpy's flatnonzero order), with their L_k:
-     * sort the (index, position) pairs, then read L_k again by position. */
-    if (n_near > 1) qsort(near_pairs, (size_t)n_near, 2 * sizeof(int64_t), cmp_pair_index);
-    for (Py_ssize_t q = 0; q < n_near; q++) {
-      const double *z = Z + 4 * near_pairs[2 * q + 1];
-      double dot = (z[0] * c0 + z[2] * c2) + (z[1] * c1 + z[3] * c3);
-      double d2 = (zsq[near_pairs[2 * q + 1]] - 2.0 * dot) + czc;
-      near_lk[q] = sqrt(d2 > 0.0 ? d2 : 0.0);
-      near_pairs[q] = near_pairs[2 * q];  /* compact: the indices first (q <= 2 q) */
-    }
-    ret = Py_BuildValue("inN", n_out, n_near, PyBool_FromLong(tie));
+    /* A tie that can change the choice: equal losses at a ranked position the greedy choice
+     * looked at and its neighbour (the boundary one included). numpy's argpartition orders
+     * or picks such points its own way; a tie only among later positions leaves the looked-at
+     * prefix, and so the choice, the same. */
+    int tie = 0;
+    for (int j = 1; j < n_t && j - 1 <= last; j++)
+      if (top_v[j] == top_v[j - 1]) tie = 1;
+    ret = Py_BuildValue("inNN", n_out, n_near, PyBool_FromLong(tie), PyBool_FromLong(near_full));
   }
 done:
+  free(blb);
+  free(bid);
   PyBuffer_Release(&tb);
   PyBuffer_Release(&zb);
   PyBuffer_Release(&sb);
   PyBuffer_Release(&xb);
+  PyBuffer_Release(&mzb);
+  PyBuffer_Release(&msb);
+  PyBuffer_Release(&btb);
+  PyBuffer_Release(&bzb);
+  PyBuffer_Release(&bsb);
+  PyBuffer_Release(&bxb);
+  PyBuffer_Release(&bstb);
+  PyBuffer_Release(&bbb);
   PyBuffer_Release(&ob);
   PyBuffer_Release(&nib);
   PyBuffer_Release(&nlb);

@@ -94,6 +94,7 @@ except ImportError:  # not built (no C compiler at install): the numpy passes ru
     _map_starts = None
 
 _TOP = 64  # map points ranked for the separated starts
+_BLOCK_NODES = 3  # grid nodes per axis of the boxes the warm-start kernel prunes by
 _MAP_FORMAT = "finsim-map-1"  # part of the disk-cache key: change it when the stored values change
 
 
@@ -173,6 +174,8 @@ class ThrustMap:
         self._i_max = self._n - 2  # (4,) last cell origin along each axis
         self.z_sq = np.einsum("ij,ij->i", self.z, self.z)  # (m,) |z|^2, for the starts' L_k
         self._sorted = None  # sorted_by_thrust(), made on first use
+        self._blocks = None  # blocks(), made on first use
+        self._map_order = None  # in_map_order(), made on first use
         # what interpolate_kernel passes to the C kernel (contiguous float64 / int64)
         self._kernel_grid = (np.ascontiguousarray(self._values, dtype=np.float64),
                              np.ascontiguousarray(self._lo, dtype=np.float64),
@@ -197,6 +200,46 @@ class ThrustMap:
                 a.setflags(write=False)
             self._sorted = arrays
         return self._sorted
+
+    def in_map_order(self) -> tuple[np.ndarray, np.ndarray]:
+        """(z (m, 4), z_sq (m,)) as the warm-start kernel reads them: C-contiguous float64, read-only."""
+        if self._map_order is None:
+            arrays = tuple(np.ascontiguousarray(a, dtype=np.float64) for a in (self.z, self.z_sq))
+            for a in arrays:
+                a.setflags(write=False)
+            self._map_order = arrays
+        return self._map_order
+
+    def blocks(self) -> tuple:
+        """The map's points grouped in boxes of ``_BLOCK_NODES`` grid nodes per axis, for the
+        warm-start kernel's pruned visit (made once per map on first use, read-only).
+
+        Returns ``(T (m,), z (m, 4), z_sq (m,), map index (m,), starts (b + 1,), bounds (b, 10),
+        radius)``: the points in block order (ascending thrust within a block), block ``i`` at
+        positions ``starts[i]:starts[i + 1]``, its bounds ``(T min, T max, z min (4), z max (4))``
+        (N, steps) over its points, and ``radius`` the largest ``|z|`` of the map (steps).
+        A point belongs to the block of the grid cell its (projected) coordinates fall in.
+        """
+        if self._blocks is None:
+            cell = np.floor((self.z - self._lo) / self._h).astype(np.int64)
+            cell = np.clip(cell, 0, self._n - 1) // _BLOCK_NODES
+            n_blocks = (self._n - 1) // _BLOCK_NODES + 1
+            block = np.ravel_multi_index(tuple(cell.T), tuple(n_blocks))
+            order = np.lexsort((self.thrust_n, block))  # by block, by thrust within a block
+            block = block[order]
+            used, starts = np.unique(block, return_index=True)
+            starts = np.append(starts, len(block)).astype(np.int64)
+            t, z = self.thrust_n[order], self.z[order]
+            bounds = np.column_stack([np.minimum.reduceat(t, starts[:-1]), np.maximum.reduceat(t, starts[:-1]),
+                                      np.minimum.reduceat(z, starts[:-1], axis=0),
+                                      np.maximum.reduceat(z, starts[:-1], axis=0)])
+            arrays = (*(np.ascontiguousarray(a, dtype=np.float64) for a in (t, z, self.z_sq[order])),
+                      np.ascontiguousarray(order, dtype=np.int64), np.ascontiguousarray(starts),
+                      np.ascontiguousarray(bounds, dtype=np.float64))
+            for a in arrays:
+                a.setflags(write=False)
+            self._blocks = (*arrays, float(np.sqrt(self.z_sq.max())))
+        return self._blocks
 
     def interpolate(self, z) -> tuple[np.ndarray, np.ndarray]:
         """Multilinear interpolation at normalised points ``(k, 4)``: thrust ``(k,)``, grad ``(k, 4)``."""
@@ -331,9 +374,10 @@ class ThrustMapSearcher(Searcher):
         m = len(self.map.thrust_n) if self.kernel else 0
         # the kernel's outputs (this searcher's scratch): chosen indices, and the points
         # within thrust_tol_n with their L_k
-        self._kernel_out = (np.empty(self.n_starts, dtype=np.int64), np.empty(2 * m, dtype=np.int64), np.empty(m))
+        self._kernel_out = (np.empty(self.n_starts, dtype=np.int64), np.empty(m, dtype=np.int64), np.empty(m))
         # what the kernel reads: the map sorted by thrust, each sorted point's map index
-        self._kernel_map = self.map.sorted_by_thrust() if self.kernel else None
+        self._kernel_map = ((*self.map.sorted_by_thrust(), *self.map.in_map_order(), *self.map.blocks())
+                            if self.kernel else None)
         # the domain as the kernel's projection takes it: motor bounds, step sizes, the two lines
         self._kernel_scales = np.asarray(self.step_scales, dtype=np.float64)
         self._kernel_domain = (np.ascontiguousarray(gait_mod.MOTOR_LOWER, dtype=np.float64),
@@ -354,17 +398,20 @@ class ThrustMapSearcher(Searcher):
         if self.kernel and not (obj.w_e > 0.0 and mp.power_w is not None):
             zc = obj.z_current
             out, near_idx, near_lk = self._kernel_out
-            n, n_near, tie = _map_starts.choose(
+            n, n_near, tie, near_full = _map_starts.choose(
                 *self._kernel_map, float(obj.target_n), float(zc[0]), float(zc[1]), float(zc[2]),
                 float(zc[3]), float(zc @ zc), obj.w_t, obj.w_k, _TOP, self.n_starts,
-                (2.0 * self.map_spacing_steps) ** 2, self.thrust_tol_n, out, near_idx, near_lk)
+                (2.0 * self.map_spacing_steps) ** 2, self.thrust_tol_n, self.n_nearest, out, near_idx, near_lk)
             if not tie:  # (a tie among the ranked losses: numpy's order of it, below)
                 chosen = out[:n].tolist()
                 if self.n_nearest and n_near:
-                    # the numpy path's selection on the same values (its tie order too)
-                    lk_near = near_lk[:n_near]
-                    pos = np.argpartition(lk_near, min(self.n_nearest, n_near) - 1)[: self.n_nearest]
-                    for i in near_idx[:n_near][pos[np.argsort(lk_near[pos], kind="stable")]].tolist():
+                    if near_full:  # tied L_k: the numpy path's selection on the same values (its tie order)
+                        lk_near = near_lk[:n_near]
+                        pos = np.argpartition(lk_near, min(self.n_nearest, n_near) - 1)[: self.n_nearest]
+                        nearest = near_idx[:n_near][pos[np.argsort(lk_near[pos], kind="stable")]].tolist()
+                    else:  # the kernel's choice, the only one (distinct L_k)
+                        nearest = near_idx[:n_near].tolist()
+                    for i in nearest:
                         if i not in chosen:
                             chosen.append(i)
                 idx = np.asarray(chosen, dtype=int)
