@@ -379,6 +379,99 @@ static int project4(const double *y, const double *lower, const double *upper, c
   return finite;
 }
 
+/* The grid of ThrustMap.interpolate and the domain of project_z, as the row functions read them. */
+typedef struct {
+  const double *vals;  /* (n_nodes, 5): thrust and gradient per node */
+  Py_ssize_t n_nodes;
+  double lo[4], h[4];
+  int64_t imax[4], stride[4], off[16];
+  unsigned char corner[64];
+} grid_t;
+
+typedef struct {
+  double lower[4], upper[4], steps[4], lines[4];
+} domain_t;
+
+/* ThrustMap.interpolate of one point z (4,): thrust *t, gradient g (4,). 0: a node out of range. */
+static int interp_row(const grid_t *gr, const double *z, double *t_out, double *g_out) {
+  double t[4], tm[4];
+  int64_t base = 0;
+  for (int a = 0; a < 4; a++) {
+    double u = (z[a] - gr->lo[a]) / gr->h[a];
+    int64_t i0 = (int64_t)floor(u);
+    i0 = i0 < 0 ? 0 : (i0 > gr->imax[a] ? gr->imax[a] : i0);
+    t[a] = clipd(u - (double)i0, 0.0, 1.0);
+    tm[a] = 1.0 - t[a];
+    base += i0 * gr->stride[a];
+  }
+  double acc[5] = {0.0, 0.0, 0.0, 0.0, 0.0};
+  for (int c = 0; c < 16; c++) {
+    const unsigned char *cc = gr->corner + 4 * c;
+    double w = cc[0] ? t[0] : tm[0];
+    w = w * (cc[1] ? t[1] : tm[1]);
+    w = w * (cc[2] ? t[2] : tm[2]);
+    w = w * (cc[3] ? t[3] : tm[3]);
+    int64_t node = base + gr->off[c];
+    if (node < 0 || node >= gr->n_nodes) return 0;
+    const double *v = gr->vals + 5 * node;
+    for (int j = 0; j < 5; j++) acc[j] = acc[j] + w * v[j];
+  }
+  *t_out = acc[0];
+  for (int j = 0; j < 4; j++) g_out[j] = acc[1 + j];
+  return 1;
+}
+
+/* ThrustMapSearcher._newton_steps_numpy of one point zr (4,) with thrust tt and gradient gr
+ * (4,), into py (4,). Returns 0 when a projected point is not finite. */
+static int newton_row(const double *zr, double tt, const double *gr, const double *zc, double target,
+                      const domain_t *d, double *py) {
+  int finite = 1;
+  double gg = dot4(gr, gr);
+  int flat = gg <= 1e-18;
+  double dz[4], y[4];
+  for (int a = 0; a < 4; a++) dz[a] = zc[a] - zr[a];
+  double rr = ((target - tt) - dot4(gr, dz)) / (flat ? 1.0 : gg);
+  for (int a = 0; a < 4; a++) y[a] = zc[a] + rr * gr[a];
+  if (!project4(y, d->lower, d->upper, d->steps, d->lines, py)) finite = 0;
+  int held[4], n_held = 0;
+  for (int a = 0; a < 4; a++) {
+    held[a] = fabs(py[a] - y[a]) > 1e-9;
+    n_held += held[a];
+  }
+  if (n_held > 0 && n_held < 4 && !flat) {  /* hold the clipped coordinates, re-solve */
+    double gf[4], base[4], e[4], q[4], py2[4];
+    for (int a = 0; a < 4; a++) {
+      gf[a] = held[a] ? 0.0 : gr[a];
+      base[a] = held[a] ? py[a] : zc[a];
+      e[a] = base[a] - zr[a];
+    }
+    double gff = dot4(gf, gf);
+    int ok = gff > 1e-18;
+    double r2 = ((target - tt) - dot4(gr, e)) / (ok ? gff : 1.0);
+    for (int a = 0; a < 4; a++) q[a] = base[a] + r2 * gf[a];
+    if (!project4(q, d->lower, d->upper, d->steps, d->lines, py2)) finite = 0;
+    if (ok)
+      for (int a = 0; a < 4; a++) py[a] = py2[a];
+  }
+  if (flat)
+    for (int a = 0; a < 4; a++) py[a] = zr[a];
+  return finite;
+}
+
+/* project_z(cur + a (nxt - cur)) of one point into out (4,); 0 when not finite. */
+static int scaled_row(const double *cur, const double *nxt, double a, const domain_t *d, double *out) {
+  double y[4];
+  for (int c = 0; c < 4; c++) y[c] = cur[c] + a * (nxt[c] - cur[c]);
+  return project4(y, d->lower, d->upper, d->steps, d->lines, out);
+}
+
+static void domain_from(domain_t *d, const double *lower, const double *upper, const double *steps,
+                        const double *lines) {
+  for (int a = 0; a < 4; a++) {
+    d->lower[a] = lower[a]; d->upper[a] = upper[a]; d->steps[a] = steps[a]; d->lines[a] = lines[a];
+  }
+}
+
 /* interpolate(values (N, 5), lo, h, i_max, strides, offsets (16,), corner (16, 4) uint8,
  *             z (k, 4), k, thrust (k,), grad (k, 4)) */
 static PyObject *interpolate(PyObject *self, PyObject *args) {
@@ -387,47 +480,28 @@ static PyObject *interpolate(PyObject *self, PyObject *args) {
   if (!PyArg_ParseTuple(args, "y*y*y*y*y*y*y*y*nw*w*", &vb, &lb, &hb, &mb, &sb, &ob, &cb, &zb, &k, &tb, &gb))
     return NULL;
   PyObject *ret = NULL;
-  Py_ssize_t n_nodes = vb.len / (Py_ssize_t)(5 * sizeof(double));
   if (lb.len < 32 || hb.len < 32 || mb.len < 32 || sb.len < 32 || ob.len < 16 * 8 || cb.len < 64 || k < 0 ||
       zb.len < k * 32 || tb.len < k * 8 || gb.len < k * 32) {
     PyErr_SetString(PyExc_ValueError, "interpolate: bad buffer sizes");
     goto done;
   }
   {
-    const double *vals = (const double *)vb.buf, *lo = (const double *)lb.buf, *h = (const double *)hb.buf;
-    const int64_t *imax = (const int64_t *)mb.buf, *stride = (const int64_t *)sb.buf, *off = (const int64_t *)ob.buf;
-    const unsigned char *corner = (const unsigned char *)cb.buf;
+    grid_t gr;
+    gr.vals = (const double *)vb.buf;
+    gr.n_nodes = vb.len / (Py_ssize_t)(5 * sizeof(double));
+    for (int a = 0; a < 4; a++) {
+      gr.lo[a] = ((const double *)lb.buf)[a]; gr.h[a] = ((const double *)hb.buf)[a];
+      gr.imax[a] = ((const int64_t *)mb.buf)[a]; gr.stride[a] = ((const int64_t *)sb.buf)[a];
+    }
+    for (int c = 0; c < 16; c++) gr.off[c] = ((const int64_t *)ob.buf)[c];
+    for (int c = 0; c < 64; c++) gr.corner[c] = ((const unsigned char *)cb.buf)[c];
     const double *z = (const double *)zb.buf;
     double *tout = (double *)tb.buf, *gout = (double *)gb.buf;
-    for (Py_ssize_t r = 0; r < k; r++) {
-      double t[4], tm[4];
-      int64_t base = 0;
-      for (int a = 0; a < 4; a++) {
-        double u = (z[4 * r + a] - lo[a]) / h[a];
-        int64_t i0 = (int64_t)floor(u);
-        i0 = i0 < 0 ? 0 : (i0 > imax[a] ? imax[a] : i0);
-        t[a] = clipd(u - (double)i0, 0.0, 1.0);
-        tm[a] = 1.0 - t[a];
-        base += i0 * stride[a];
+    for (Py_ssize_t r = 0; r < k; r++)
+      if (!interp_row(&gr, z + 4 * r, tout + r, gout + 4 * r)) {
+        PyErr_SetString(PyExc_ValueError, "interpolate: node out of range");
+        goto done;
       }
-      double acc[5] = {0.0, 0.0, 0.0, 0.0, 0.0};
-      for (int c = 0; c < 16; c++) {
-        const unsigned char *cc = corner + 4 * c;
-        double w = cc[0] ? t[0] : tm[0];
-        w = w * (cc[1] ? t[1] : tm[1]);
-        w = w * (cc[2] ? t[2] : tm[2]);
-        w = w * (cc[3] ? t[3] : tm[3]);
-        int64_t node = base + off[c];
-        if (node < 0 || node >= n_nodes) {
-          PyErr_SetString(PyExc_ValueError, "interpolate: node out of range");
-          goto done;
-        }
-        const double *v = vals + 5 * node;
-        for (int j = 0; j < 5; j++) acc[j] = acc[j] + w * v[j];
-      }
-      tout[r] = acc[0];
-      for (int j = 0; j < 4; j++) gout[4 * r + j] = acc[1 + j];
-    }
     Py_INCREF(Py_None);
     ret = Py_None;
   }
@@ -455,43 +529,12 @@ static PyObject *newton(PyObject *self, PyObject *args) {
   }
   {
     const double *z = (const double *)zb.buf, *tt = (const double *)tb.buf, *g = (const double *)gb.buf;
-    const double *zc = (const double *)cb.buf, *lower = (const double *)lb.buf, *upper = (const double *)ub.buf;
-    const double *steps = (const double *)sb.buf, *lines = (const double *)nb.buf;
+    domain_t d;
+    domain_from(&d, (const double *)lb.buf, (const double *)ub.buf, (const double *)sb.buf, (const double *)nb.buf);
     double *out = (double *)ob.buf;
     int finite = 1;
-    for (Py_ssize_t r = 0; r < k; r++) {
-      const double *zr = z + 4 * r, *gr = g + 4 * r;
-      double *py = out + 4 * r;
-      double gg = dot4(gr, gr);
-      int flat = gg <= 1e-18;
-      double d[4], y[4];
-      for (int a = 0; a < 4; a++) d[a] = zc[a] - zr[a];
-      double rr = ((target - tt[r]) - dot4(gr, d)) / (flat ? 1.0 : gg);
-      for (int a = 0; a < 4; a++) y[a] = zc[a] + rr * gr[a];
-      if (!project4(y, lower, upper, steps, lines, py)) finite = 0;
-      int held[4], n_held = 0;
-      for (int a = 0; a < 4; a++) {
-        held[a] = fabs(py[a] - y[a]) > 1e-9;
-        n_held += held[a];
-      }
-      if (n_held > 0 && n_held < 4 && !flat) {  /* hold the clipped coordinates, re-solve */
-        double gf[4], base[4], e[4], q[4], py2[4];
-        for (int a = 0; a < 4; a++) {
-          gf[a] = held[a] ? 0.0 : gr[a];
-          base[a] = held[a] ? py[a] : zc[a];
-          e[a] = base[a] - zr[a];
-        }
-        double gff = dot4(gf, gf);
-        int ok = gff > 1e-18;
-        double r2 = ((target - tt[r]) - dot4(gr, e)) / (ok ? gff : 1.0);
-        for (int a = 0; a < 4; a++) q[a] = base[a] + r2 * gf[a];
-        if (!project4(q, lower, upper, steps, lines, py2)) finite = 0;
-        if (ok)
-          for (int a = 0; a < 4; a++) py[a] = py2[a];
-      }
-      if (flat)
-        for (int a = 0; a < 4; a++) py[a] = zr[a];
-    }
+    for (Py_ssize_t r = 0; r < k; r++)
+      if (!newton_row(z + 4 * r, tt[r], g + 4 * r, (const double *)cb.buf, target, &d, out + 4 * r)) finite = 0;
     ret = PyBool_FromLong(finite);
   }
 done:
@@ -516,16 +559,13 @@ static PyObject *scaled(PyObject *self, PyObject *args) {
   }
   {
     const double *cur = (const double *)cb.buf, *nxt = (const double *)nb.buf, *sc = (const double *)ab.buf;
+    domain_t d;
+    domain_from(&d, (const double *)lb.buf, (const double *)ub.buf, (const double *)sb.buf, (const double *)lnb.buf);
     double *out = (double *)ob.buf;
     int finite = 1;
     for (Py_ssize_t q = 0; q < n_s; q++)
-      for (Py_ssize_t r = 0; r < k; r++) {
-        double y[4];
-        for (int a = 0; a < 4; a++) y[a] = cur[4 * r + a] + sc[q] * (nxt[4 * r + a] - cur[4 * r + a]);
-        if (!project4(y, (const double *)lb.buf, (const double *)ub.buf, (const double *)sb.buf,
-                      (const double *)lnb.buf, out + 4 * (q * k + r)))
-          finite = 0;
-      }
+      for (Py_ssize_t r = 0; r < k; r++)
+        if (!scaled_row(cur + 4 * r, nxt + 4 * r, sc[q], &d, out + 4 * (q * k + r))) finite = 0;
     ret = PyBool_FromLong(finite);
   }
 done:
@@ -534,11 +574,163 @@ done:
   return ret;
 }
 
+/* ------------------------------------------------------------------------------------
+ * ThrustMapSearcher._run's own statements between its forward calls, fused (one call each
+ * instead of some 10 to 30 numpy calls), with the row functions above. The constants come
+ * in one float64 array ctx (ThrustMapSearcher._kernel_ctx), in this layout:
+ *   [0:4] lo, [4:8] h, [8:12] i_max, [12:16] strides, [16:32] corner offsets (small
+ *   integers, exact in float64), [32:96] corner flags (0/1), [96:100] motor lower,
+ *   [100:104] upper, [104:108] step sizes, [108:112] the lines, [112:] the step scales.
+ */
+#define CTX_LEN 112
+
+static int ctx_from(const Py_buffer *vb, const Py_buffer *cb, grid_t *gr, domain_t *d, const double **scales,
+                    Py_ssize_t *n_s) {
+  const double *c = (const double *)cb->buf;
+  Py_ssize_t n = cb->len / (Py_ssize_t)sizeof(double);
+  if (n < CTX_LEN || vb->len % (Py_ssize_t)(5 * sizeof(double))) {
+    PyErr_SetString(PyExc_ValueError, "map kernel: bad context");
+    return 0;
+  }
+  gr->vals = (const double *)vb->buf;
+  gr->n_nodes = vb->len / (Py_ssize_t)(5 * sizeof(double));
+  for (int a = 0; a < 4; a++) {
+    gr->lo[a] = c[a]; gr->h[a] = c[4 + a];
+    gr->imax[a] = (int64_t)c[8 + a]; gr->stride[a] = (int64_t)c[12 + a];
+  }
+  for (int k = 0; k < 16; k++) gr->off[k] = (int64_t)c[16 + k];
+  for (int k = 0; k < 64; k++) gr->corner[k] = c[32 + k] != 0.0;
+  domain_from(d, c + 96, c + 100, c + 104, c + 108);
+  *scales = c + CTX_LEN;
+  *n_s = n - CTX_LEN;
+  return 1;
+}
+
+/* start_points(values, ctx, own (n_own, 4), z_map (s, 4), t_map (s,), zc (4,), target, out (2 n, 4))
+ * -> True, or False when a point is not finite; n = n_own + s.
+ *
+ * The first call's points: the starts (own rows, then the map's) in out[:n] and the first
+ * Newton step of each in out[n:], the step of an own row from the map's interpolated thrust,
+ * of a map row from the map point's own thrust t_map (the numpy path's np.vstack of the
+ * starts, one interpolation of them, np.concatenate of the thrusts, newton_steps). */
+static PyObject *start_points(PyObject *self, PyObject *args) {
+  Py_buffer vb, cb, ob_own, zmb, tmb, zcb, outb;
+  double target;
+  if (!PyArg_ParseTuple(args, "y*y*y*y*y*y*dw*", &vb, &cb, &ob_own, &zmb, &tmb, &zcb, &target, &outb)) return NULL;
+  PyObject *ret = NULL;
+  {
+    grid_t gr;
+    domain_t d;
+    const double *scales;
+    Py_ssize_t n_s;
+    if (!ctx_from(&vb, &cb, &gr, &d, &scales, &n_s)) goto done;
+    Py_ssize_t n_own = ob_own.len / 32, s = tmb.len / 8, n = n_own + s;
+    if (ob_own.len % 32 || zmb.len != 32 * s || zcb.len < 32 || outb.len < 2 * n * 32) {
+      PyErr_SetString(PyExc_ValueError, "start_points: bad buffer sizes");
+      goto done;
+    }
+    const double *own = (const double *)ob_own.buf, *zm = (const double *)zmb.buf, *tm = (const double *)tmb.buf;
+    const double *zc = (const double *)zcb.buf;
+    double *out = (double *)outb.buf;
+    int finite = 1;
+    for (Py_ssize_t r = 0; r < n; r++) {
+      const double *z = r < n_own ? own + 4 * r : zm + 4 * (r - n_own);
+      double t, g[4];
+      for (int a = 0; a < 4; a++) out[4 * r + a] = z[a];
+      if (!interp_row(&gr, z, &t, g)) {
+        PyErr_SetString(PyExc_ValueError, "start_points: node out of range");
+        goto done;
+      }
+      if (!newton_row(z, r < n_own ? t : tm[r - n_own], g, zc, target, &d, out + 4 * (n + r))) finite = 0;
+    }
+    ret = PyBool_FromLong(finite);
+  }
+done:
+  PyBuffer_Release(&vb); PyBuffer_Release(&cb); PyBuffer_Release(&ob_own); PyBuffer_Release(&zmb);
+  PyBuffer_Release(&tmb); PyBuffer_Release(&zcb); PyBuffer_Release(&outb);
+  return ret;
+}
+
+/* refine(values, ctx, prev_z (k, 4), prev_t (k,), cur_z (k, 4), cur_t (k,), zc (4,), target, tol,
+ *        cand (k (1 + n_s), 4), live_z (k, 4), live_t (k,)) -> kl, or -1 when a point is not finite
+ *
+ * One refinement step of every live start: the rows with |target - cur_t| > tol that moved
+ * (some |cur_z - prev_z| > 1e-12), kl of them in order; their cur_z, cur_t into live_z[:kl],
+ * live_t[:kl] (the next step's previous points); the map's gradient at cur_z with the secant
+ * correction along s = cur_z - prev_z, the Newton step from cur_z into cand[:kl] and the
+ * projected scaled steps cur_z + a (step - cur_z) of each scale a into the next blocks of kl
+ * rows (the numpy path's statements, corr computed and added (times 0) on every row as
+ * np.where does). kl = 0: no start is live, nothing written but nothing needed. */
+static PyObject *refine(PyObject *self, PyObject *args) {
+  Py_buffer vb, cb, pzb, ptb, czb, ctb, zcb, candb, lzb, ltb;
+  double target, tol;
+  if (!PyArg_ParseTuple(args, "y*y*y*y*y*y*y*ddw*w*w*", &vb, &cb, &pzb, &ptb, &czb, &ctb, &zcb, &target, &tol,
+                        &candb, &lzb, &ltb))
+    return NULL;
+  PyObject *ret = NULL;
+  {
+    grid_t gr;
+    domain_t d;
+    const double *scales;
+    Py_ssize_t n_s;
+    if (!ctx_from(&vb, &cb, &gr, &d, &scales, &n_s)) goto done;
+    Py_ssize_t k = ctb.len / 8;
+    if (pzb.len != 32 * k || ptb.len != 8 * k || czb.len != 32 * k || zcb.len < 32 ||
+        candb.len < (1 + n_s) * k * 32 || lzb.len < 32 * k || ltb.len < 8 * k) {
+      PyErr_SetString(PyExc_ValueError, "refine: bad buffer sizes");
+      goto done;
+    }
+    const double *pz = (const double *)pzb.buf, *pt = (const double *)ptb.buf;
+    const double *cz = (const double *)czb.buf, *ct = (const double *)ctb.buf, *zc = (const double *)zcb.buf;
+    double *cand = (double *)candb.buf, *lz = (double *)lzb.buf, *lt = (double *)ltb.buf;
+    Py_ssize_t kl = 0;
+    for (Py_ssize_t r = 0; r < k; r++) {
+      int moved = 0;
+      for (int a = 0; a < 4; a++) moved |= fabs(cz[4 * r + a] - pz[4 * r + a]) > 1e-12;
+      if (fabs(target - ct[r]) > tol && moved) {
+        for (int a = 0; a < 4; a++) lz[4 * kl + a] = cz[4 * r + a];
+        lt[kl++] = ct[r];
+      }
+    }
+    int finite = 1;
+    for (Py_ssize_t q = 0, r = 0; r < k; r++) {
+      int moved = 0;
+      for (int a = 0; a < 4; a++) moved |= fabs(cz[4 * r + a] - pz[4 * r + a]) > 1e-12;
+      if (!(fabs(target - ct[r]) > tol && moved)) continue;
+      const double *z = cz + 4 * r, *z0 = pz + 4 * r;
+      double t, g[4], sv[4];
+      if (!interp_row(&gr, z, &t, g)) {
+        PyErr_SetString(PyExc_ValueError, "refine: node out of range");
+        goto done;
+      }
+      for (int a = 0; a < 4; a++) sv[a] = z[a] - z0[a];
+      double ss = dot4(sv, sv);
+      int sec = ss > 1e-18;  /* secant correction: g . s = T(z1) - T(z0) */
+      double corr = ((ct[r] - pt[r]) - dot4(g, sv)) / (sec ? ss : 1.0);
+      double w = sec ? corr : 0.0;
+      for (int a = 0; a < 4; a++) g[a] = g[a] + w * sv[a];
+      double *nxt = cand + 4 * q;
+      if (!newton_row(z, ct[r], g, zc, target, &d, nxt)) finite = 0;
+      for (Py_ssize_t i = 0; i < n_s; i++)
+        if (!scaled_row(z, nxt, scales[i], &d, cand + 4 * ((1 + i) * kl + q))) finite = 0;
+      q++;
+    }
+    ret = PyLong_FromSsize_t(finite ? kl : -1);
+  }
+done:
+  PyBuffer_Release(&vb); PyBuffer_Release(&cb); PyBuffer_Release(&pzb); PyBuffer_Release(&ptb);
+  PyBuffer_Release(&czb); PyBuffer_Release(&ctb); PyBuffer_Release(&zcb); PyBuffer_Release(&candb);
+  PyBuffer_Release(&lzb); PyBuffer_Release(&ltb);
+  return ret;
+}
+
 static PyMethodDef methods[] = {
     {"choose", choose, METH_VARARGS, "The map searcher's warm-start indices in one pass (see the file's header)."},
     {"interpolate", interpolate, METH_VARARGS, "ThrustMap.interpolate's statements per point."},
     {"newton", newton, METH_VARARGS, "ThrustMapSearcher.newton_steps' statements per point."},
     {"scaled", scaled, METH_VARARGS, "The projected scaled Newton steps of a refinement call."},
+    {"start_points", start_points, METH_VARARGS, "The first forward call's points of ThrustMapSearcher._run."},
+    {"refine", refine, METH_VARARGS, "One refinement step of ThrustMapSearcher._run (its live starts' candidates)."},
     {NULL, NULL, 0, NULL}};
 
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_map_starts",

@@ -384,6 +384,13 @@ class ThrustMapSearcher(Searcher):
                                np.ascontiguousarray(gait_mod.MOTOR_UPPER, dtype=np.float64),
                                np.ascontiguousarray(gait_mod.STEP_SIZES, dtype=np.float64),
                                np.array([*gait_mod.STROKE_LINE_DEG, *gait_mod.PITCH_LINE_DEG], dtype=np.float64))
+        # what the fused kernels of _run read (_start_points, _refine): the map's node values
+        # and, in one float64 array, the grid, the domain and the step scales (the layout of
+        # ctx_from in _map_starts.c; the integers are small, exact in float64)
+        values, lo, h, i_max, strides, offsets, corner = self.map._kernel_grid
+        self._kernel_values = values
+        self._kernel_ctx = np.concatenate([lo, h, i_max, strides, offsets, corner.reshape(-1),
+                                           *self._kernel_domain, self._kernel_scales]).astype(np.float64)
 
     def warm_starts(self, obj: Objective) -> tuple[np.ndarray, np.ndarray]:
         """Map starts ``(s, 4)`` and their thrust ``(s,)`` (N) for one request.
@@ -538,25 +545,77 @@ class ThrustMapSearcher(Searcher):
     def choose_start(self, obj: Objective) -> None:
         """Nothing: a reversal's pitch flip is one of the starts of the first call (``_run``)."""
 
+    def _start_points(self, obj: Objective, own: np.ndarray, z_map: np.ndarray, t_map: np.ndarray) -> np.ndarray:
+        """The first call's points ``(2 n, 4)``: the ``n`` starts (``own`` rows, then the map's)
+        and the first Newton step of each.
+
+        One interpolation for all starts (row by row the same arithmetic as one per group);
+        the map points keep their own thrust (N), the others take the interpolated one. With
+        the kernel one C call (``_map_starts.start_points``, the same statements); a
+        non-finite point takes the numpy statements, which raise naming it.
+        """
+        if self.kernel:
+            out = np.empty((2 * (len(own) + len(z_map)), 4))
+            if _map_starts.start_points(self._kernel_values, self._kernel_ctx, np.ascontiguousarray(own),
+                                        np.ascontiguousarray(z_map), np.ascontiguousarray(t_map),
+                                        np.ascontiguousarray(obj.z_current), float(obj.target_n), out):
+                return out
+        starts = np.vstack([own, z_map])
+        t_est, grads = self._interpolate(starts)
+        thrust_est = np.concatenate([t_est[:len(own)], t_map])
+        return np.vstack([starts, self.newton_steps(obj, starts, thrust_est, grads)])
+
+    def _refine(self, obj: Objective, prev_z, prev_t, cur_z, cur_t):
+        """One refinement step of the live starts: ``(prev_z, prev_t, cand)`` or None when none is live.
+
+        The live starts are those still farther than ``tol_n`` from the target that moved in
+        their last step; ``prev_z`` ``(kl, 4)``, ``prev_t`` ``(kl,)`` are their current points
+        and thrusts (N), ``cand`` ``(kl (1 + len(step_scales)), 4)`` their Newton steps (the
+        first ``kl`` rows) and the scaled steps. The gradient is the map's at the current
+        point corrected along the last step by the secant condition ``g . s = T(z1) - T(z0)``.
+        With the kernel one C call (``_map_starts.refine``, the same statements); a
+        non-finite point takes the numpy statements, which raise naming it.
+        """
+        if self.kernel:
+            cur_t = np.ascontiguousarray(cur_t)
+            k = len(cur_t)
+            cand = np.empty(((1 + len(self.step_scales)) * k, 4))
+            live_z, live_t = np.empty((k, 4)), np.empty(k)
+            kl = _map_starts.refine(self._kernel_values, self._kernel_ctx, np.ascontiguousarray(prev_z),
+                                    np.ascontiguousarray(prev_t), np.ascontiguousarray(cur_z), cur_t,
+                                    np.ascontiguousarray(obj.z_current), float(obj.target_n), self.tol_n,
+                                    cand, live_z, live_t)
+            if kl == 0:
+                return None
+            if kl > 0:
+                return live_z[:kl], live_t[:kl], cand[:(1 + len(self.step_scales)) * kl]
+        live = np.abs(obj.target_n - cur_t) > self.tol_n
+        live &= np.any(np.abs(cur_z - prev_z) > 1e-12, axis=1)
+        if not live.any():
+            return None
+        prev_z, prev_t, cur_z, cur_t = prev_z[live], prev_t[live], cur_z[live], cur_t[live]
+        _, g = self._interpolate(cur_z)
+        s = cur_z - prev_z
+        ss = np.einsum("ij,ij->i", s, s)
+        sec = ss > 1e-18  # secant correction: g . s = T(z1) - T(z0)
+        corr = ((cur_t - prev_t) - np.einsum("ij,ij->i", g, s)) / np.where(sec, ss, 1.0)
+        g = g + np.where(sec, corr, 0.0)[:, None] * s
+        nxt = self.newton_steps(obj, cur_z, cur_t, g)
+        cand = np.vstack([nxt, self._scaled_steps(cur_z, nxt)]) if self.step_scales else nxt
+        return cur_z, cur_t, cand
+
     def _run(self, obj: Objective, rng: np.random.Generator):
-        mp = self.map
         z_map, t_map = self.warm_starts(obj)
         flip = reversal_flip(obj)
         # a reversal: the pitch flip is a start too, in the same call
         own = obj.z_start[None] if flip is None else np.vstack([obj.z_start, flip])
-        n_own = len(own)
         if obj.w_e == 0.0:
             obj.seed(z_map, t_map)  # the model's own values: no forward call needed
-        starts = np.vstack([own, z_map])
-        # one interpolation for all starts (row by row the same arithmetic as one per
-        # group); the map points keep their own thrust, the others the interpolated one
-        t_est, grads = self._interpolate(starts)
-        thrust_est = np.concatenate([t_est[:n_own], t_map])
-        # Call 1: the start (and its flip) and the first Newton step of every start.
-        steps = self.newton_steps(obj, starts, thrust_est, grads)
-        pts = np.vstack([starts, steps])
+        # Call 1: the start (and its flip), the map starts and the first Newton step of every start.
+        pts = self._start_points(obj, own, z_map, t_map)
+        n = len(pts) // 2
+        starts, steps = pts[:n], pts[n:]
         loss, thrust, _, _, _ = obj.terms(pts)
-        n = len(starts)
         thrust_s = thrust[:n]
         loss_y, thrust_y = loss[n:], thrust[n:]
         j = int(np.argmin(loss))
@@ -567,23 +626,14 @@ class ThrustMapSearcher(Searcher):
         cur_z, cur_t = steps[order], thrust_y[order]
         n_iter = 1
         while n_iter < self.max_iterations and len(cur_z) and not obj.exhausted:
-            live = np.abs(obj.target_n - cur_t) > self.tol_n
-            live &= np.any(np.abs(cur_z - prev_z) > 1e-12, axis=1)
-            if not live.any():
+            step = self._refine(obj, prev_z, prev_t, cur_z, cur_t)
+            if step is None:
                 break
-            prev_z, prev_t, cur_z, cur_t = prev_z[live], prev_t[live], cur_z[live], cur_t[live]
-            _, g = self._interpolate(cur_z)
-            s = cur_z - prev_z
-            ss = np.einsum("ij,ij->i", s, s)
-            sec = ss > 1e-18  # secant correction: g . s = T(z1) - T(z0)
-            corr = ((cur_t - prev_t) - np.einsum("ij,ij->i", g, s)) / np.where(sec, ss, 1.0)
-            g = g + np.where(sec, corr, 0.0)[:, None] * s
-            nxt = self.newton_steps(obj, cur_z, cur_t, g)
-            cand = np.vstack([nxt, self._scaled_steps(cur_z, nxt)]) if self.step_scales else nxt
+            prev_z, prev_t, cand = step
             loss_a, thrust_a, _, _, _ = obj.terms(cand)  # ONE call for every live start
             n_iter += 1
             k = int(np.argmin(loss_a))
             if loss_a[k] < best_f:
                 best_f, best_z = float(loss_a[k]), cand[k].copy()
-            prev_z, prev_t, cur_z, cur_t = cur_z, cur_t, nxt, thrust_a[:len(nxt)]
+            cur_z, cur_t = cand[:len(prev_z)], thrust_a[:len(prev_z)]
         return best_z, n_iter
