@@ -9,6 +9,8 @@ the same evaluation counts.
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 from pathlib import Path
 
 import numpy as np
@@ -23,18 +25,45 @@ def _kernel_built() -> bool:
     return thrust_map._map_starts is not None
 
 
-@pytest.fixture(scope="module", params=["default", "numpy"])
-def replay(request):
-    """The recorded requests replayed: by default (the warm-start kernel when built) and
-    with the numpy warm starts (``kernel=False``)."""
+@functools.cache
+def _replayed(path: str):
+    """The recorded requests and the answers of the searcher with ``path``: "default" (the
+    compiled kernels when built) or "numpy" (``kernel=False``: the numpy statements)."""
     from finsim.controllers.inverse import make_searcher
     from finsim.surrogate import resolve_forward_model
 
     ref = dict(np.load(REF))
-    opts = {"kernel": False} if request.param == "numpy" else {}
+    opts = {"kernel": False} if path == "numpy" else {}
     s = make_searcher("map", resolve_forward_model("lstm", "--model"), **opts)
     out = [s.search(float(t), c, w, 1 - w) for t, c, w in zip(ref["target_n"], ref["current"], ref["w_t"])]
     return ref, out
+
+
+@pytest.fixture(scope="module", params=["default", "numpy"])
+def replay(request):
+    """The recorded requests replayed: by default (the warm-start kernel when built) and
+    with the numpy warm starts (``kernel=False``)."""
+    return _replayed(request.param)
+
+
+def test_kernel_answers_are_the_numpy_answers_field_for_field():
+    """The compiled path (pruned warm starts, fused refinement) against the numpy statements
+    (``kernel=False``) on the 1200 recorded requests: every SearchResult field equal, bit for
+    bit, whatever the forward model's backend (both paths ask it the same gaits)."""
+    if not _kernel_built():
+        pytest.skip("the warm-start kernel finsim.controllers.inverse._map_starts is not built")
+    _, fast = _replayed("default")
+    _, slow = _replayed("numpy")
+    assert len(fast) == len(slow) == 1200
+    for i, (a, b) in enumerate(zip(fast, slow)):
+        for field in dataclasses.fields(a):
+            x, y = getattr(a, field.name), getattr(b, field.name)
+            if isinstance(x, np.ndarray):
+                assert x.tobytes() == y.tobytes(), (i, field.name, x, y)
+            else:
+                assert type(x) is type(y) and (x == y or (x != x and y != y)), (i, field.name, x, y)
+                if isinstance(x, float):
+                    assert np.float64(x).tobytes() == np.float64(y).tobytes(), (i, field.name)  # -0.0
 
 
 def test_map_answers_match_the_recorded_ones(replay):
@@ -97,17 +126,30 @@ def test_objective_answers_a_row_as_a_fresh_objective_would():
     assert obj.n_evals == len(z) and obj.n_calls == calls + 1
 
 
-def test_warm_start_kernel_chooses_what_the_numpy_passes_choose():
-    """The one-pass kernel and the numpy passes: the same starts, in the same order, on
-    requests from random current gaits (ties in L_k between grid points included) and
-    for all three weights."""
+@pytest.mark.parametrize("opts", [{}, {"n_starts": 5, "n_nearest": 3, "thrust_tol_n": 0.1},
+                                  {"n_starts": 1, "n_nearest": 0}, {"n_starts": 0, "n_nearest": 2}])
+def test_warm_start_kernel_chooses_what_the_numpy_passes_choose(opts, monkeypatch):
+    """The pruned kernel and the numpy passes: the same starts, in the same order, on
+    requests from random current gaits (ties in L_k between grid points included), for all
+    three weights and other start counts; the kernel's tie branches (the numpy path for a
+    ranked-loss tie the greedy choice looked at, numpy's argpartition for tied nearest L_k)
+    are exercised as well as its own choices."""
     if not _kernel_built():
         pytest.skip("the warm-start kernel finsim.controllers.inverse._map_starts is not built")
-    from finsim.controllers.inverse import make_searcher
+    from finsim.controllers.inverse import make_searcher, thrust_map
     from finsim.surrogate import resolve_forward_model
 
-    s = make_searcher("map", resolve_forward_model("lstm", "--model"))
+    s = make_searcher("map", resolve_forward_model("lstm", "--model"), **opts)
     assert s.kernel
+    seen = []  # (tie, near_full) of each kernel call
+    choose = thrust_map._map_starts.choose
+
+    def recording(*args):
+        out = choose(*args)
+        seen.append(out[2:])
+        return out
+
+    monkeypatch.setattr(thrust_map._map_starts, "choose", recording)
     rng = np.random.default_rng(8)
     grid_points = s.map.z[rng.choice(len(s.map.z), 100)]  # current gaits on map points: many ties
     currents = np.vstack([rng.uniform([0, -35, 0.6, -0.4], [45, 35, 1.9, 0.4], size=(100, 4)),
@@ -119,13 +161,23 @@ def test_warm_start_kernel_chooses_what_the_numpy_passes_choose():
     n_near = 0
     for cur in currents:
         for wt in (0.9, 0.95, 1.0):
-            obj = s.objective(float(rng.uniform(-1.2, 1.2)), cur, wt, 1 - wt)
+            # targets near 0 N too (the zero-thrust level set holds thousands of map points)
+            # and at 0 N (a point and its pitch twin tie in L_t)
+            u = rng.uniform()
+            target = float(rng.uniform(-1.2, 1.2)) if u < 0.7 else float(rng.uniform(-0.01, 0.01)) if u < 0.9 else 0.0
+            obj = s.objective(target, cur, wt, 1 - wt)
             z_k, t_k = s.warm_starts(obj)
             z_n, t_n = s._warm_starts_numpy(obj)
             np.testing.assert_array_equal(z_k, z_n)
             np.testing.assert_array_equal(t_k, t_n)
-            n_near += len(z_k) > s.n_starts
-    assert n_near > 0  # the nearest thrust-matching start was exercised
+            n_near += len(z_k) > min(s.n_starts, len(z_n))
+    tie, near_full = np.array(seen, dtype=bool).T
+    assert (~tie).sum() > 500  # the kernel's own choice, mostly
+    if s.n_starts > 1:  # (with one start the greedy choice looks at one position: ties are rare)
+        assert tie.any()  # a ranked-loss tie where the greedy choice looked: the numpy path
+    if s.n_nearest:
+        assert n_near > 0  # the nearest thrust-matching start was exercised
+        assert (near_full & ~tie).any() and (~near_full & ~tie).any()  # tied and distinct nearest L_k
 
 
 def test_kernel_option_without_the_kernel_is_a_named_error(monkeypatch):
