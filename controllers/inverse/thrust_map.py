@@ -67,7 +67,11 @@ Domain: every evaluated point is projected (``finsim.gait.project_motor``).
 Speed: the optional C extension ``_map_starts`` (``controllers/inverse/_map_starts.c``)
 runs the warm starts, the interpolation, the Newton steps and the scaled steps with the
 numpy paths' arithmetic in the same order (bit-identical answers,
-``tests/test_inverse_map_parity.py``); the numpy paths stay for installs without it.
+``tests/test_inverse_map_parity.py``); the numpy paths stay for installs without it. Its
+warm starts visit only the boxes of the map (:meth:`ThrustMap.blocks`) whose lower bound of
+the loss can still rank (a few hundred of the ~20 000 points, not the whole thrust band of
+the ranked losses), and between two forward calls ``_run`` makes one kernel call
+(``start_points``, ``refine``) instead of some 10 to 30 numpy calls.
 One caveat: the warm starts' ``L_k`` reproduces the bits of numpy's ``z @ z_c`` under
 OpenBLAS (numpy's wheels); under another BLAS the two paths may round ``L_k`` apart in the
 last bit and order exact ties differently, so the starts (valid either way) and with them
