@@ -67,7 +67,11 @@ Domain: every evaluated point is projected (``finsim.gait.project_motor``).
 Speed: the optional C extension ``_map_starts`` (``controllers/inverse/_map_starts.c``)
 runs the warm starts, the interpolation, the Newton steps and the scaled steps with the
 numpy paths' arithmetic in the same order (bit-identical answers,
-``tests/test_inverse_map_parity.py``); the numpy paths stay for installs without it.
+``tests/test_inverse_map_parity.py``); the numpy paths stay for installs without it. Its
+warm starts visit only the boxes of the map (:meth:`ThrustMap.blocks`) whose lower bound of
+the loss can still rank (a few hundred of the ~20 000 points, not the whole thrust band of
+the ranked losses), and between two forward calls ``_run`` makes one kernel call
+(``start_points``, ``refine``) instead of some 10 to 30 numpy calls.
 One caveat: the warm starts' ``L_k`` reproduces the bits of numpy's ``z @ z_c`` under
 OpenBLAS (numpy's wheels); under another BLAS the two paths may round ``L_k`` apart in the
 last bit and order exact ties differently, so the starts (valid either way) and with them
@@ -94,6 +98,7 @@ except ImportError:  # not built (no C compiler at install): the numpy passes ru
     _map_starts = None
 
 _TOP = 64  # map points ranked for the separated starts
+_BLOCK_NODES = 3  # grid nodes per axis of the boxes the warm-start kernel prunes by
 _MAP_FORMAT = "finsim-map-1"  # part of the disk-cache key: change it when the stored values change
 
 
@@ -173,6 +178,8 @@ class ThrustMap:
         self._i_max = self._n - 2  # (4,) last cell origin along each axis
         self.z_sq = np.einsum("ij,ij->i", self.z, self.z)  # (m,) |z|^2, for the starts' L_k
         self._sorted = None  # sorted_by_thrust(), made on first use
+        self._blocks = None  # blocks(), made on first use
+        self._map_order = None  # in_map_order(), made on first use
         # what interpolate_kernel passes to the C kernel (contiguous float64 / int64)
         self._kernel_grid = (np.ascontiguousarray(self._values, dtype=np.float64),
                              np.ascontiguousarray(self._lo, dtype=np.float64),
@@ -197,6 +204,46 @@ class ThrustMap:
                 a.setflags(write=False)
             self._sorted = arrays
         return self._sorted
+
+    def in_map_order(self) -> tuple[np.ndarray, np.ndarray]:
+        """(z (m, 4), z_sq (m,)) as the warm-start kernel reads them: C-contiguous float64, read-only."""
+        if self._map_order is None:
+            arrays = tuple(np.ascontiguousarray(a, dtype=np.float64) for a in (self.z, self.z_sq))
+            for a in arrays:
+                a.setflags(write=False)
+            self._map_order = arrays
+        return self._map_order
+
+    def blocks(self) -> tuple:
+        """The map's points grouped in boxes of ``_BLOCK_NODES`` grid nodes per axis, for the
+        warm-start kernel's pruned visit (made once per map on first use, read-only).
+
+        Returns ``(T (m,), z (m, 4), z_sq (m,), map index (m,), starts (b + 1,), bounds (b, 10),
+        radius)``: the points in block order (ascending thrust within a block), block ``i`` at
+        positions ``starts[i]:starts[i + 1]``, its bounds ``(T min, T max, z min (4), z max (4))``
+        (N, steps) over its points, and ``radius`` the largest ``|z|`` of the map (steps).
+        A point belongs to the block of the grid cell its (projected) coordinates fall in.
+        """
+        if self._blocks is None:
+            cell = np.floor((self.z - self._lo) / self._h).astype(np.int64)
+            cell = np.clip(cell, 0, self._n - 1) // _BLOCK_NODES
+            n_blocks = (self._n - 1) // _BLOCK_NODES + 1
+            block = np.ravel_multi_index(tuple(cell.T), tuple(n_blocks))
+            order = np.lexsort((self.thrust_n, block))  # by block, by thrust within a block
+            block = block[order]
+            used, starts = np.unique(block, return_index=True)
+            starts = np.append(starts, len(block)).astype(np.int64)
+            t, z = self.thrust_n[order], self.z[order]
+            bounds = np.column_stack([np.minimum.reduceat(t, starts[:-1]), np.maximum.reduceat(t, starts[:-1]),
+                                      np.minimum.reduceat(z, starts[:-1], axis=0),
+                                      np.maximum.reduceat(z, starts[:-1], axis=0)])
+            arrays = (*(np.ascontiguousarray(a, dtype=np.float64) for a in (t, z, self.z_sq[order])),
+                      np.ascontiguousarray(order, dtype=np.int64), np.ascontiguousarray(starts),
+                      np.ascontiguousarray(bounds, dtype=np.float64))
+            for a in arrays:
+                a.setflags(write=False)
+            self._blocks = (*arrays, float(np.sqrt(self.z_sq.max())))
+        return self._blocks
 
     def interpolate(self, z) -> tuple[np.ndarray, np.ndarray]:
         """Multilinear interpolation at normalised points ``(k, 4)``: thrust ``(k,)``, grad ``(k, 4)``."""
@@ -331,15 +378,23 @@ class ThrustMapSearcher(Searcher):
         m = len(self.map.thrust_n) if self.kernel else 0
         # the kernel's outputs (this searcher's scratch): chosen indices, and the points
         # within thrust_tol_n with their L_k
-        self._kernel_out = (np.empty(self.n_starts, dtype=np.int64), np.empty(2 * m, dtype=np.int64), np.empty(m))
+        self._kernel_out = (np.empty(self.n_starts, dtype=np.int64), np.empty(m, dtype=np.int64), np.empty(m))
         # what the kernel reads: the map sorted by thrust, each sorted point's map index
-        self._kernel_map = self.map.sorted_by_thrust() if self.kernel else None
+        self._kernel_map = ((*self.map.sorted_by_thrust(), *self.map.in_map_order(), *self.map.blocks())
+                            if self.kernel else None)
         # the domain as the kernel's projection takes it: motor bounds, step sizes, the two lines
         self._kernel_scales = np.asarray(self.step_scales, dtype=np.float64)
         self._kernel_domain = (np.ascontiguousarray(gait_mod.MOTOR_LOWER, dtype=np.float64),
                                np.ascontiguousarray(gait_mod.MOTOR_UPPER, dtype=np.float64),
                                np.ascontiguousarray(gait_mod.STEP_SIZES, dtype=np.float64),
                                np.array([*gait_mod.STROKE_LINE_DEG, *gait_mod.PITCH_LINE_DEG], dtype=np.float64))
+        # what the fused kernels of _run read (_start_points, _refine): the map's node values
+        # and, in one float64 array, the grid, the domain and the step scales (the layout of
+        # ctx_from in _map_starts.c; the integers are small, exact in float64)
+        values, lo, h, i_max, strides, offsets, corner = self.map._kernel_grid
+        self._kernel_values = values
+        self._kernel_ctx = np.concatenate([lo, h, i_max, strides, offsets, corner.reshape(-1),
+                                           *self._kernel_domain, self._kernel_scales]).astype(np.float64)
 
     def warm_starts(self, obj: Objective) -> tuple[np.ndarray, np.ndarray]:
         """Map starts ``(s, 4)`` and their thrust ``(s,)`` (N) for one request.
@@ -354,17 +409,20 @@ class ThrustMapSearcher(Searcher):
         if self.kernel and not (obj.w_e > 0.0 and mp.power_w is not None):
             zc = obj.z_current
             out, near_idx, near_lk = self._kernel_out
-            n, n_near, tie = _map_starts.choose(
+            n, n_near, tie, near_full = _map_starts.choose(
                 *self._kernel_map, float(obj.target_n), float(zc[0]), float(zc[1]), float(zc[2]),
                 float(zc[3]), float(zc @ zc), obj.w_t, obj.w_k, _TOP, self.n_starts,
-                (2.0 * self.map_spacing_steps) ** 2, self.thrust_tol_n, out, near_idx, near_lk)
+                (2.0 * self.map_spacing_steps) ** 2, self.thrust_tol_n, self.n_nearest, out, near_idx, near_lk)
             if not tie:  # (a tie among the ranked losses: numpy's order of it, below)
                 chosen = out[:n].tolist()
                 if self.n_nearest and n_near:
-                    # the numpy path's selection on the same values (its tie order too)
-                    lk_near = near_lk[:n_near]
-                    pos = np.argpartition(lk_near, min(self.n_nearest, n_near) - 1)[: self.n_nearest]
-                    for i in near_idx[:n_near][pos[np.argsort(lk_near[pos], kind="stable")]].tolist():
+                    if near_full:  # tied L_k: the numpy path's selection on the same values (its tie order)
+                        lk_near = near_lk[:n_near]
+                        pos = np.argpartition(lk_near, min(self.n_nearest, n_near) - 1)[: self.n_nearest]
+                        nearest = near_idx[:n_near][pos[np.argsort(lk_near[pos], kind="stable")]].tolist()
+                    else:  # the kernel's choice, the only one (distinct L_k)
+                        nearest = near_idx[:n_near].tolist()
+                    for i in nearest:
                         if i not in chosen:
                             chosen.append(i)
                 idx = np.asarray(chosen, dtype=int)
@@ -491,25 +549,77 @@ class ThrustMapSearcher(Searcher):
     def choose_start(self, obj: Objective) -> None:
         """Nothing: a reversal's pitch flip is one of the starts of the first call (``_run``)."""
 
+    def _start_points(self, obj: Objective, own: np.ndarray, z_map: np.ndarray, t_map: np.ndarray) -> np.ndarray:
+        """The first call's points ``(2 n, 4)``: the ``n`` starts (``own`` rows, then the map's)
+        and the first Newton step of each.
+
+        One interpolation for all starts (row by row the same arithmetic as one per group);
+        the map points keep their own thrust (N), the others take the interpolated one. With
+        the kernel one C call (``_map_starts.start_points``, the same statements); a
+        non-finite point takes the numpy statements, which raise naming it.
+        """
+        if self.kernel:
+            out = np.empty((2 * (len(own) + len(z_map)), 4))
+            if _map_starts.start_points(self._kernel_values, self._kernel_ctx, np.ascontiguousarray(own),
+                                        np.ascontiguousarray(z_map), np.ascontiguousarray(t_map),
+                                        np.ascontiguousarray(obj.z_current), float(obj.target_n), out):
+                return out
+        starts = np.vstack([own, z_map])
+        t_est, grads = self._interpolate(starts)
+        thrust_est = np.concatenate([t_est[:len(own)], t_map])
+        return np.vstack([starts, self.newton_steps(obj, starts, thrust_est, grads)])
+
+    def _refine(self, obj: Objective, prev_z, prev_t, cur_z, cur_t):
+        """One refinement step of the live starts: ``(prev_z, prev_t, cand)`` or None when none is live.
+
+        The live starts are those still farther than ``tol_n`` from the target that moved in
+        their last step; ``prev_z`` ``(kl, 4)``, ``prev_t`` ``(kl,)`` are their current points
+        and thrusts (N), ``cand`` ``(kl (1 + len(step_scales)), 4)`` their Newton steps (the
+        first ``kl`` rows) and the scaled steps. The gradient is the map's at the current
+        point corrected along the last step by the secant condition ``g . s = T(z1) - T(z0)``.
+        With the kernel one C call (``_map_starts.refine``, the same statements); a
+        non-finite point takes the numpy statements, which raise naming it.
+        """
+        if self.kernel:
+            cur_t = np.ascontiguousarray(cur_t)
+            k = len(cur_t)
+            cand = np.empty(((1 + len(self.step_scales)) * k, 4))
+            live_z, live_t = np.empty((k, 4)), np.empty(k)
+            kl = _map_starts.refine(self._kernel_values, self._kernel_ctx, np.ascontiguousarray(prev_z),
+                                    np.ascontiguousarray(prev_t), np.ascontiguousarray(cur_z), cur_t,
+                                    np.ascontiguousarray(obj.z_current), float(obj.target_n), self.tol_n,
+                                    cand, live_z, live_t)
+            if kl == 0:
+                return None
+            if kl > 0:
+                return live_z[:kl], live_t[:kl], cand[:(1 + len(self.step_scales)) * kl]
+        live = np.abs(obj.target_n - cur_t) > self.tol_n
+        live &= np.any(np.abs(cur_z - prev_z) > 1e-12, axis=1)
+        if not live.any():
+            return None
+        prev_z, prev_t, cur_z, cur_t = prev_z[live], prev_t[live], cur_z[live], cur_t[live]
+        _, g = self._interpolate(cur_z)
+        s = cur_z - prev_z
+        ss = np.einsum("ij,ij->i", s, s)
+        sec = ss > 1e-18  # secant correction: g . s = T(z1) - T(z0)
+        corr = ((cur_t - prev_t) - np.einsum("ij,ij->i", g, s)) / np.where(sec, ss, 1.0)
+        g = g + np.where(sec, corr, 0.0)[:, None] * s
+        nxt = self.newton_steps(obj, cur_z, cur_t, g)
+        cand = np.vstack([nxt, self._scaled_steps(cur_z, nxt)]) if self.step_scales else nxt
+        return cur_z, cur_t, cand
+
     def _run(self, obj: Objective, rng: np.random.Generator):
-        mp = self.map
         z_map, t_map = self.warm_starts(obj)
         flip = reversal_flip(obj)
         # a reversal: the pitch flip is a start too, in the same call
         own = obj.z_start[None] if flip is None else np.vstack([obj.z_start, flip])
-        n_own = len(own)
         if obj.w_e == 0.0:
             obj.seed(z_map, t_map)  # the model's own values: no forward call needed
-        starts = np.vstack([own, z_map])
-        # one interpolation for all starts (row by row the same arithmetic as one per
-        # group); the map points keep their own thrust, the others the interpolated one
-        t_est, grads = self._interpolate(starts)
-        thrust_est = np.concatenate([t_est[:n_own], t_map])
-        # Call 1: the start (and its flip) and the first Newton step of every start.
-        steps = self.newton_steps(obj, starts, thrust_est, grads)
-        pts = np.vstack([starts, steps])
+        # Call 1: the start (and its flip), the map starts and the first Newton step of every start.
+        pts = self._start_points(obj, own, z_map, t_map)
+        n = len(pts) // 2
+        starts, steps = pts[:n], pts[n:]
         loss, thrust, _, _, _ = obj.terms(pts)
-        n = len(starts)
         thrust_s = thrust[:n]
         loss_y, thrust_y = loss[n:], thrust[n:]
         j = int(np.argmin(loss))
@@ -520,23 +630,14 @@ class ThrustMapSearcher(Searcher):
         cur_z, cur_t = steps[order], thrust_y[order]
         n_iter = 1
         while n_iter < self.max_iterations and len(cur_z) and not obj.exhausted:
-            live = np.abs(obj.target_n - cur_t) > self.tol_n
-            live &= np.any(np.abs(cur_z - prev_z) > 1e-12, axis=1)
-            if not live.any():
+            step = self._refine(obj, prev_z, prev_t, cur_z, cur_t)
+            if step is None:
                 break
-            prev_z, prev_t, cur_z, cur_t = prev_z[live], prev_t[live], cur_z[live], cur_t[live]
-            _, g = self._interpolate(cur_z)
-            s = cur_z - prev_z
-            ss = np.einsum("ij,ij->i", s, s)
-            sec = ss > 1e-18  # secant correction: g . s = T(z1) - T(z0)
-            corr = ((cur_t - prev_t) - np.einsum("ij,ij->i", g, s)) / np.where(sec, ss, 1.0)
-            g = g + np.where(sec, corr, 0.0)[:, None] * s
-            nxt = self.newton_steps(obj, cur_z, cur_t, g)
-            cand = np.vstack([nxt, self._scaled_steps(cur_z, nxt)]) if self.step_scales else nxt
+            prev_z, prev_t, cand = step
             loss_a, thrust_a, _, _, _ = obj.terms(cand)  # ONE call for every live start
             n_iter += 1
             k = int(np.argmin(loss_a))
             if loss_a[k] < best_f:
                 best_f, best_z = float(loss_a[k]), cand[k].copy()
-            prev_z, prev_t, cur_z, cur_t = cur_z, cur_t, nxt, thrust_a[:len(nxt)]
+            cur_z, cur_t = cand[:len(prev_z)], thrust_a[:len(prev_z)]
         return best_z, n_iter
