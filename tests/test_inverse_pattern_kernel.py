@@ -194,3 +194,84 @@ def test_memo_only_for_batch_invariant_models_and_without_power(lstm):
     powered = InvariantSurface(with_power=True)
     sp = make_searcher("gps", powered)
     assert sp.objective(0.5, synthetic.INITIAL_GAIT, 0.8, 0.1, 0.1).memo is None  # power is not memoised
+
+
+def test_project_z_row_is_project_z_bit_for_bit():
+    rng = np.random.default_rng(21)
+    z = rng.uniform(-30, 45, size=(3000, 4)) * rng.choice([1.0, 0.01, 1e-9], size=(3000, 1))
+    z[::7, 1] = 0.0
+    z[::11, 0] = -0.0
+    for row in z:
+        assert loss_mod.project_z_row(row).tobytes() == loss_mod.project_z(row[None])[0].tobytes() or \
+            np.array_equal(loss_mod.project_z_row(row), loss_mod.project_z(row[None])[0])  # +-0 only
+    with pytest.raises(ValueError, match="not finite"):
+        loss_mod.project_z_row(np.array([1.0, np.nan, 1.0, 0.0]))
+
+
+@pytest.mark.parametrize("bad,match", [
+    ([10.0, -5.0, 1.0, 0.0], "opposite signs"),
+    ([10.0, 5.0, 0.0, 0.0], "must be > 0"),
+    ([10.0, np.inf, 1.0, 0.0], "not finite"),
+    ([1e308, 1e308, 1.0, 0.0], None),  # finite, whose sum overflows: the full check accepts it
+])
+def test_current_gait_fast_path_raises_what_the_full_check_raises(bad, match):
+    g = np.array(bad)
+    if match is None:
+        np.testing.assert_array_equal(loss_mod.check_current_gait(g), g)
+        return
+    with pytest.raises(ValueError, match=match):
+        loss_mod.check_current_gait(g)
+    with pytest.raises(ValueError, match=match):
+        loss_mod.check_current_gait(list(bad))  # the full path (not a float64 ndarray)
+
+
+def test_unchecked_thrust_path_gives_the_checked_values(lstm):
+    g = np.array([[20.0, 15.0, 1.0, 0.0], [40.0, 30.0, 1.5, 0.05], [0.0, 0.0, 0.75, -0.0625]])
+    np.testing.assert_array_equal(lstm.unchecked_positive_mean_thrust_n(g), lstm.mean_thrust_n(g))
+    lean = lstm.with_backend("lean")
+    np.testing.assert_array_equal(lean.unchecked_positive_mean_thrust_n(g), lean.mean_thrust_n(g))
+
+
+@pytest.mark.skipif(loss_mod._objective_kernel is None, reason="controllers/inverse/_pattern.c not built")
+@pytest.mark.parametrize("memo", [False, True])
+def test_compiled_terms_are_the_python_terms(memo):
+    """Objective.terms by _pattern.terms against the Python statements: batches with repeated
+    rows, rows cached in earlier batches, seeded rows, rows of both signs, and after forget."""
+    rng = np.random.default_rng(5)
+
+    class Plain:  # SurfaceModel's values without its attainability check (random points)
+        batch_invariant = memo
+
+        def __init__(self):
+            self.batches = []
+
+        def mean_thrust_n(self, gaits):
+            pos, sign = gait_mod.fold(gait_mod.check_gaits(gaits))
+            self.batches.append(len(pos))
+            return sign * SurfaceModel.positive(pos)
+
+    model = Plain()
+    memo_a, memo_b = ({}, {}) if memo else (None, None)  # one each: a shared one would answer b
+    for trial in range(40):
+        t, w_t = float(rng.uniform(-1.2, 1.2)), float(rng.choice([0.0, 0.5, 0.95, 1.0]))
+        cur = synthetic.INITIAL_GAIT if trial % 2 else np.array([-30.0, -20.0, 1.25, -0.05])
+        a = loss_mod.Objective(model, t, cur, w_t, 1 - w_t, memo=memo_a, reversal=("motor", "free-turn")[trial % 2])
+        b = loss_mod.Objective(model, t, cur, w_t, 1 - w_t, memo=memo_b, reversal=a.reversal)
+        seed_z = loss_mod.project_z(rng.uniform(-8, 11, size=(3, 4)))
+        a.seed(seed_z, [0.1, -0.2, 0.3])
+        b.seed(seed_z, [0.1, -0.2, 0.3])
+        for _ in range(4):
+            z = loss_mod.project_z(rng.uniform(-8, 11, size=(int(rng.integers(1, 30)), 4)))
+            z = np.vstack([z, z[: len(z) // 3], seed_z[:1]])  # repeats and a seeded row
+            ra, rb = a._terms_kernel(z), b._terms_python(z)
+            for x, y in zip(ra, rb):
+                assert x.tobytes() == y.tobytes()
+            assert (a.n_evals, a.n_calls) == (b.n_evals, b.n_calls)
+            assert a._cache.keys() == b._cache.keys()
+            assert all(a._cache[k][0] == b._cache[k][0] for k in a._cache)
+        gone = list(a._cache)[:5]
+        a.forget(gone)
+        b.forget(gone)
+        z = np.array(gone)
+        assert a._terms_kernel(z)[0].tobytes() == b._terms_python(z)[0].tobytes()
+        assert a.n_evals == b.n_evals

@@ -492,8 +492,137 @@ done:
   return ret;
 }
 
+/* Objective.terms for w_e = 0 (controllers/inverse/loss.py): the cache keys, the cache
+ * lookups, the new points' positive-half gaits and their signs, one fill(n) callback for
+ * the new points (Objective.model_thrust: memo, forward call, checks), the cache entries
+ * (key tuple -> (signed thrust, nan)) and the losses, in the Python statements' order.
+ *
+ * terms(z (k, 4), cache dict, z_current (4), steps (4), target, w_t, w_k, fill, gbuf, tbuf,
+ *       loss, thrust, lt, lk) -> number of new points (the caller adds it to n_evals) */
+static PyObject *terms(PyObject *self, PyObject *args) {
+  Py_buffer zb, zcb, sb, gb, tb, lb, thb, ltb, lkb;
+  PyObject *cache, *fill;
+  double target, w_t, w_k;
+  if (!PyArg_ParseTuple(args, "y*O!y*y*dddOw*w*w*w*w*w*", &zb, &PyDict_Type, &cache, &zcb, &sb, &target, &w_t,
+                        &w_k, &fill, &gb, &tb, &lb, &thb, &ltb, &lkb))
+    return NULL;
+  PyObject *ret = NULL, **keys = NULL;
+  Py_ssize_t k = zb.len / (Py_ssize_t)(4 * sizeof(double)), n_keys = 0;
+  Py_ssize_t cap = tb.len / (Py_ssize_t)sizeof(double);
+  if (zb.len != k * 4 * (Py_ssize_t)sizeof(double) || zcb.len != 4 * (Py_ssize_t)sizeof(double) ||
+      sb.len != 4 * (Py_ssize_t)sizeof(double) || gb.len != 4 * tb.len || k > cap ||
+      lb.len < k * (Py_ssize_t)sizeof(double) || thb.len < k * (Py_ssize_t)sizeof(double) ||
+      ltb.len < k * (Py_ssize_t)sizeof(double) || lkb.len < k * (Py_ssize_t)sizeof(double)) {
+    PyErr_SetString(PyExc_ValueError, "terms: bad buffer sizes");
+    goto done;
+  }
+  {
+    const double *z = (const double *)zb.buf, *zc = (const double *)zcb.buf, *st = (const double *)sb.buf;
+    double *g = (double *)gb.buf, *t = (double *)tb.buf;
+    double *loss = (double *)lb.buf, *thr = (double *)thb.buf, *lt = (double *)ltb.buf, *lk = (double *)lkb.buf;
+    keys = (PyObject **)calloc((size_t)(k ? k : 1), sizeof(PyObject *));
+    Py_ssize_t *new_idx = (Py_ssize_t *)malloc(sizeof(Py_ssize_t) * (size_t)(k ? k : 1));
+    double *sign = (double *)malloc(sizeof(double) * (size_t)(k ? k : 1));
+    if (!keys || !new_idx || !sign) {
+      free(new_idx);
+      free(sign);
+      PyErr_NoMemory();
+      goto done;
+    }
+    Py_ssize_t n_new = 0;
+    int failed = 0;
+    for (Py_ssize_t i = 0; i < k && !failed; i++) {
+      double kv[4];
+      key_of(z + 4 * i, kv);
+      PyObject *key = Py_BuildValue("(dddd)", kv[0], kv[1], kv[2], kv[3]);
+      if (!key) {
+        failed = 1;
+        break;
+      }
+      keys[n_keys++] = key;
+      int in_cache = PyDict_Contains(cache, key);
+      if (in_cache < 0) {
+        failed = 1;
+        break;
+      }
+      if (in_cache) continue;
+      int seen = 0;
+      for (Py_ssize_t j = 0; j < n_new; j++) {
+        int eq = PyObject_RichCompareBool(keys[new_idx[j]], key, Py_EQ);
+        if (eq < 0) {
+          failed = 1;
+          break;
+        }
+        if (eq) {
+          seen = 1;
+          break;
+        }
+      }
+      if (failed || seen) continue;
+      double *row = g + 4 * n_new;
+      for (int c = 0; c < 4; c++) row[c] = z[4 * i + c] * st[c];
+      sign[n_new] = row[1] < 0 ? -1.0 : 1.0;
+      row[1] = fabs(row[1]);
+      new_idx[n_new++] = i;
+    }
+    if (!failed && n_new) {
+      PyObject *r = PyObject_CallFunction(fill, "n", n_new);
+      if (!r) {
+        failed = 1;
+      } else {
+        Py_DECREF(r);
+        for (Py_ssize_t j = 0; j < n_new && !failed; j++) {
+          PyObject *v = Py_BuildValue("(dd)", sign[j] * t[j], Py_NAN);
+          if (!v || PyDict_SetItem(cache, keys[new_idx[j]], v) < 0) failed = 1;
+          Py_XDECREF(v);
+        }
+      }
+    }
+    for (Py_ssize_t i = 0; i < k && !failed; i++) {
+      PyObject *v = PyDict_GetItemWithError(cache, keys[i]); /* borrowed */
+      if (!v || !PyTuple_Check(v) || PyTuple_GET_SIZE(v) < 1) {
+        if (!PyErr_Occurred()) PyErr_SetString(PyExc_KeyError, "terms: a cache entry is missing");
+        failed = 1;
+        break;
+      }
+      double ti = PyFloat_AsDouble(PyTuple_GET_ITEM(v, 0));
+      if (ti == -1.0 && PyErr_Occurred()) {
+        failed = 1;
+        break;
+      }
+      thr[i] = ti;
+      lt[i] = fabs(target - ti);
+      double d0 = z[4 * i] - zc[0], d1 = z[4 * i + 1] - zc[1], d2 = z[4 * i + 2] - zc[2], d3 = z[4 * i + 3] - zc[3];
+      double sq = d0 * d0 + d1 * d1;
+      sq = sq + d2 * d2;
+      sq = sq + d3 * d3;
+      lk[i] = sqrt(sq);
+      loss[i] = w_t * lt[i] + w_k * lk[i];
+    }
+    free(new_idx);
+    free(sign);
+    if (!failed) ret = PyLong_FromSsize_t(n_new);
+  }
+done:
+  if (keys) {
+    for (Py_ssize_t i = 0; i < n_keys; i++) Py_DECREF(keys[i]);
+    free(keys);
+  }
+  PyBuffer_Release(&zb);
+  PyBuffer_Release(&zcb);
+  PyBuffer_Release(&sb);
+  PyBuffer_Release(&gb);
+  PyBuffer_Release(&tb);
+  PyBuffer_Release(&lb);
+  PyBuffer_Release(&thb);
+  PyBuffer_Release(&ltb);
+  PyBuffer_Release(&lkb);
+  return ret;
+}
+
 static PyMethodDef methods[] = {
     {"run", run, METH_VARARGS, "HJPS / GPS on the Objective's arithmetic (see the module comment)."},
+    {"terms", terms, METH_VARARGS, "Objective.terms for w_e = 0 (see the function's comment)."},
     {NULL, NULL, 0, NULL},
 };
 

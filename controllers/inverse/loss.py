@@ -58,6 +58,11 @@ from finsim import gait as gait_mod
 
 REVERSAL_PRICINGS: Final = ("motor", "free-turn")  # how L_k prices a change of thrust sign
 MAX_TARGET_N: Final = 5.0  # |target| above this is a ValueError (LSTM range is ~1.3 N)
+try:  # the optional compiled terms (controllers/inverse/_pattern.c)
+    from finsim.controllers.inverse import _pattern as _objective_kernel
+except ImportError:
+    _objective_kernel = None
+_KERNEL_ROWS: Final = 256  # rows per terms() call the compiled path takes (more: numpy)
 MEMO_SIZE: Final = 4096  # gaits a searcher's thrust memo keeps (Objective, memo)
 _KEY_DECIMALS: Final = 9  # rounding of normalised coordinates for the evaluation cache
 
@@ -173,6 +178,11 @@ def check_current_gait(current_gait) -> np.ndarray:
     Raises:
       ValueError: wrong shape, non-finite entry, or amplitudes of opposite signs.
     """
+    if type(current_gait) is np.ndarray and current_gait.shape == (4,) and current_gait.dtype == np.float64:
+        s, p, f, o = current_gait.tolist()  # the common case, checked in floats (same outcome)
+        if (math.isfinite(s + p + f + o) and f > 0.0
+                and not ((s < 0 or p < 0) and (s > 0 or p > 0))):
+            return current_gait.copy()
     g = gait_mod.as_gaits(current_gait, name="current_gait")
     if g.shape[0] != 1:
         raise ValueError(f"current_gait: expected one gait of shape (4,), got {g.shape[0]} gaits")
@@ -203,6 +213,32 @@ def project_z(z) -> np.ndarray:
     if not np.isfinite(g).all():
         gait_mod.as_gaits(g)  # raises naming the row and column
     return g / _STEPS
+
+
+_STEPS_F: Final = tuple(float(v) for v in _STEPS)
+_LO_F: Final = tuple(float(v) for v in gait_mod.MOTOR_LOWER)
+_HI_F: Final = tuple(float(v) for v in gait_mod.MOTOR_UPPER)
+
+
+def project_z_row(z) -> np.ndarray:
+    """:func:`project_z` of one finite normalised point ``(4,)``, in Python floats: the same
+    IEEE operations in the same order (clip as max then min, then the two lines), so the
+    same bits; ``(4,)``. A non-finite point takes :func:`project_z` (which raises)."""
+    z0, z1, z2, z3 = (float(v) for v in z)
+    if not math.isfinite(z0 + z1 + z2 + z3):
+        return project_z(np.asarray(z, dtype=float))[0]
+    out = []
+    for v, st, lo, hi in zip((z0, z1, z2, z3), _STEPS_F, _LO_F, _HI_F):
+        g = v * st
+        g = g if g > lo else lo
+        out.append(g if g < hi else hi)
+    g0, g1, ff, g3 = out
+    s_max = gait_mod.STROKE_LINE_DEG[0] - gait_mod.STROKE_LINE_DEG[1] * ff
+    g0 = g0 if g0 < s_max else s_max
+    p_max = gait_mod.PITCH_LINE_DEG[0] - gait_mod.PITCH_LINE_DEG[1] * ff
+    g1 = g1 if g1 > -p_max else -p_max
+    g1 = g1 if g1 < p_max else p_max
+    return np.array([g0 / _STEPS_F[0], g1 / _STEPS_F[1], ff / _STEPS_F[2], g3 / _STEPS_F[3]])
 
 
 def motor_to_positive(m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -286,7 +322,7 @@ class Objective:
             # The paper's implicit reading: turning the fin round costs nothing, so L_k is
             # measured from the current kinematics in the request's direction.
             self.z_current = self.z_current * np.array([1.0, -1.0, 1.0, 1.0])
-        self.z_start = project_z(self.z_current)[0]  # (4,) in the domain
+        self.z_start = project_z_row(self.z_current)  # (4,) in the domain
         # key -> (thrust_n of the command (signed), power_w)
         self._cache: dict[tuple, tuple[float, float]] = {}
         # exact bytes of a (4,) float64 row -> (the five (k,) arrays of a terms() call, row):
@@ -295,6 +331,11 @@ class Objective:
         self.n_evals = 0
         self.n_calls = 0
         self.memo = memo if self.w_e == 0.0 else None  # power is not memoised
+        # with a memo (a batch-invariant model) the searchers' projected points skip the
+        # model's validation (same values): what every call would otherwise pay again
+        fast = getattr(forward_model, "unchecked_positive_mean_thrust_n", None) if self.memo is not None else None
+        self._thrust_fn = fast if callable(fast) else forward_model.mean_thrust_n
+        self._kbuf = None  # the compiled terms' gait and thrust buffers, made at first use
 
     @property
     def exhausted(self) -> bool:
@@ -373,7 +414,7 @@ class Objective:
         miss = [i for i, v in enumerate(vals) if v is None]
         if miss:
             sub = gaits if len(miss) == len(keys) else gaits[miss]
-            out = np.asarray(self.model.mean_thrust_n(sub), dtype=float).reshape(-1)
+            out = np.asarray(self._thrust_fn(sub), dtype=float).reshape(-1)
             self.n_calls += 1
             self._check_thrust(sub, out)
             for i, t in zip(miss, out.tolist()):
@@ -439,26 +480,55 @@ class Objective:
             if hit is not None:
                 arrays, i = hit
                 return tuple(a[i:i + 1].copy() for a in arrays)
-        keys = self.keys(z)
-        self._fill(z, keys)
-        cache = self._cache
-        vals = np.array([cache[k] for k in keys]).reshape(-1, 2)
-        thrust, power = vals[:, 0], vals[:, 1]
-        lt = np.abs(self.target_n - thrust)
-        lk = self._kinematic_loss(z)
-        le = (self.efficiency_loss(gait_mod.motor_sign(z) * thrust, power) if self.w_e > 0
-              else np.zeros(len(z)))  # efficiency of the fin in its own direction
-        loss = self.w_t * lt + self.w_k * lk + self.w_e * le
+        if _objective_kernel is not None and self.w_e == 0.0 and 0 < z.shape[0] <= _KERNEL_ROWS:
+            out = self._terms_kernel(z)
+        else:
+            out = self._terms_python(z)
         # Remember each row's answer by its exact bits: a row's terms depend only on its
         # bits and its cache entry, which stays until forget() (which clears this too).
         # Elementwise arithmetic and the row-wise L_k sum give a row the same bits in
         # any batch (tests/test_inverse_map_parity.py).
-        out = (loss, thrust, lt, lk, le)
         raw = np.ascontiguousarray(z).tobytes()
         rows = self._rows
         for i in range(z.shape[0]):
             rows[raw[32 * i:32 * i + 32]] = (out, i)
         return out
+
+    def _terms_kernel(self, z: np.ndarray):
+        """:meth:`_terms_python` for ``w_e = 0`` by ``_pattern.terms`` (the same statements in C)."""
+        z = np.ascontiguousarray(z, dtype=float)
+        n = z.shape[0]
+        if self._kbuf is None:
+            self._kbuf = (np.empty((_KERNEL_ROWS, 4)), np.empty(_KERNEL_ROWS))
+        gbuf, tbuf = self._kbuf
+
+        def fill(k: int) -> None:  # _fill's model call: memo, forward call, checks
+            tbuf[:k] = self.model_thrust(gbuf[:k].copy())
+
+        loss, thrust, lt, lk = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+        self.n_evals += _objective_kernel.terms(z, self._cache, np.ascontiguousarray(self.z_current), _STEPS, self.target_n,
+                                                self.w_t, self.w_k, fill, gbuf, tbuf, loss, thrust, lt, lk)
+        return (loss, thrust, lt, lk, np.zeros(n))
+
+    def _terms_python(self, z: np.ndarray):
+        """(loss, thrust_n, thrust_loss_n, kinematic_loss, efficiency_loss) of rows ``z``."""
+        keys = self.keys(z)
+        self._fill(z, keys)
+        cache = self._cache
+        n = len(keys)
+        thrust = np.fromiter((cache[k][0] for k in keys), dtype=float, count=n)
+        lt = np.abs(self.target_n - thrust)
+        lk = self._kinematic_loss(z)
+        if self.w_e > 0:  # efficiency of the fin in its own direction
+            power = np.fromiter((cache[k][1] for k in keys), dtype=float, count=n)
+            le = self.efficiency_loss(gait_mod.motor_sign(z) * thrust, power)
+            loss = self.w_t * lt + self.w_k * lk + self.w_e * le
+        else:
+            # + w_e * 0 left out: the sum is never -0.0 (both terms >= +0), so adding +0.0
+            # would not change a bit
+            le = np.zeros(n)
+            loss = self.w_t * lt + self.w_k * lk
+        return (loss, thrust, lt, lk, le)
 
     def _kinematic_loss(self, z: np.ndarray) -> np.ndarray:
         """``L_k`` of normalised motor-space points ``(k, 4)`` from the actual current gait, steps."""
@@ -496,9 +566,15 @@ class Objective:
         z_best = np.asarray(z_best, dtype=float).reshape(1, 4)
         loss, thrust, lt, lk, le = self.terms(z_best)
         start_loss = float(self.evaluate(self.z_start[None])[0])
-        gait = gait_mod.from_motor(gait_mod.from_normalised(z_best))
+        st, pt, ft, ot = (z_best[0] * _STEPS).tolist()
+        if math.isfinite(st + pt + ft + ot) and st >= -gait_mod._TOL:  # from_motor, in floats
+            if pt < 0:
+                st, ot = -st, -ot
+            gait = np.array([st + 0.0, pt + 0.0, ft + 0.0, ot + 0.0])
+        else:  # raises naming the stroke
+            gait = gait_mod.from_motor(gait_mod.from_normalised(z_best))[0] + 0.0
         return SearchResult(
-            gait=gait[0] + 0.0, thrust_n=float(thrust[0]), loss=float(loss[0]),
+            gait=gait, thrust_n=float(thrust[0]), loss=float(loss[0]),
             thrust_loss_n=float(lt[0]), kinematic_loss=float(lk[0]),
             efficiency_loss=float(le[0]), n_evals=self.n_evals, n_calls=self.n_calls,
             start_loss=start_loss, searcher=searcher, n_iterations=int(n_iterations),

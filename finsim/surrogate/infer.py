@@ -374,6 +374,15 @@ class LSTMForwardModel(_FastFold, SymmetricForwardModel):
         searches (:class:`finsim.controllers.inverse.loss.Objective`, ``memo``)."""
         return self._fused is not None and self.backend in ("auto", "fused")
 
+    def unchecked_positive_mean_thrust_n(self, gaits: np.ndarray) -> np.ndarray:
+        """``mean_thrust_n`` of positive-half gaits ``(n, 4)`` float64 that are already in
+        the domain (a searcher's projected points), without the validation and folding:
+        the same values (the fold's sign is 1), ~10 us less per call. Garbage in, garbage
+        out: for callers that construct their gaits inside the domain only."""
+        if self._fused is not None and self.backend in ("auto", "fused"):
+            return self._fused.mean_thrust_n(gaits)
+        return np.asarray(self._run(np.array(gaits, dtype=float), mean_only=True), dtype=float)
+
     # -- backends ---------------------------------------------------------------
     def _new_session(self, model_bytes: bytes):
         import onnxruntime as ort
