@@ -275,3 +275,45 @@ def test_compiled_terms_are_the_python_terms(memo):
         z = np.array(gone)
         assert a._terms_kernel(z)[0].tobytes() == b._terms_python(z)[0].tobytes()
         assert a.n_evals == b.n_evals
+
+
+@pytest.mark.skipif(loss_mod._objective_kernel is None, reason="controllers/inverse/_pattern.c not built")
+def test_direct_kernel_call_is_model_thrust(lstm):
+    """With a memo and the fused kernel the compiled paths call the kernel themselves
+    (``kernel_spec``): the same thrusts, memo entries and call counts as the Python
+    ``model_thrust`` through the model."""
+    if lstm.kernel_spec is None:
+        pytest.skip("the fused kernel is not on the default path here")
+    rng = np.random.default_rng(8)
+    memo_a, memo_b = {}, {}
+    for trial in range(20):
+        t = float(rng.uniform(-1.2, 1.2))
+        a = loss_mod.Objective(lstm, t, synthetic.INITIAL_GAIT, 0.9, 0.1, memo=memo_a)
+        b = loss_mod.Objective(lstm, t, synthetic.INITIAL_GAIT, 0.9, 0.1, memo=memo_b)
+        assert a.kernel_spec is not None
+        b.kernel_spec = None  # b: the callback through model_thrust
+        z = loss_mod.project_z(rng.uniform(-8, 11, size=(int(rng.integers(1, 25)), 4)))
+        if trial % 3 == 0:
+            z = np.vstack([z, loss_mod.project_z(rng.uniform(-8, 11, size=(3, 4)))])
+        for x, y in zip(a._terms_kernel(z), b._terms_kernel(z)):
+            assert x.tobytes() == y.tobytes()
+        assert (a.n_evals, a.n_calls) == (b.n_evals, b.n_calls)
+        assert list(memo_a.items()) == list(memo_b.items())
+
+
+@pytest.mark.skipif(pattern._pattern is None, reason="controllers/inverse/_pattern.c not built")
+def test_direct_kernel_call_raises_the_models_error_for_a_non_finite_thrust(lstm):
+    if lstm.kernel_spec is None:
+        pytest.skip("the fused kernel is not on the default path here")
+    spec = list(lstm.kernel_spec)
+    spec[7] = np.full_like(spec[7], np.nan)  # w_head: every thrust NaN
+
+    class Broken:
+        batch_invariant = True
+        kernel_spec = tuple(spec)
+        mean_thrust_n = staticmethod(lstm.mean_thrust_n)
+
+    s = make_searcher("gps", Broken(), start="current")
+    assert s.memo == {}
+    with pytest.raises(ValueError, match="mean_thrust_n"):
+        s.search(0.8, synthetic.INITIAL_GAIT, 0.9, 0.1)

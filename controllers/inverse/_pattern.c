@@ -45,6 +45,148 @@ typedef struct {
   double t;    /* signed thrust of the command, N */
 } entry;
 
+/* The fused LSTM kernel called directly (finsim/surrogate/_fused_lstm.c exports this table
+ * in its capsule "_C_API"), with the searcher's thrust memo: Objective.model_thrust's
+ * statements without a Python call per batch. */
+typedef struct {
+  int version;
+  void (*lstm_mean)(int, int, int, const float *, const float *, const float *, const float *, const float *,
+                    float, const double *, const double *, const double *, float *, double *);
+  void (*motor_angles)(int, const double *, const double *, const double *, int, int, int, double, double, double,
+                       double, double *, double *);
+} fused_api_t;
+
+#define N_VIEWS 7
+typedef struct {
+  const fused_api_t *api;
+  Py_buffer views[N_VIEWS]; /* w_hh, w_angles, w_static, bias, w_head, stroke table, pitch table */
+  int n_views;
+  int K, GP, na, nf, nph;
+  float bhead;
+  double amp0, f0, step_a, step_f;
+  PyObject *memo, *err, *trim; /* borrowed: the memo dict, err(n) raises for gbuf/tbuf[:n], trim() */
+  Py_ssize_t memo_size;
+  float *work;
+  double *stroke, *pitch;
+} direct_t;
+
+static void direct_release(direct_t *d) {
+  for (int i = 0; i < d->n_views; i++) PyBuffer_Release(&d->views[i]);
+  d->n_views = 0;
+  free(d->work);
+  free(d->stroke);
+  free(d->pitch);
+  d->work = NULL;
+  d->stroke = d->pitch = NULL;
+}
+
+/* spec = (capsule, K, GP, w_hh, w_angles, w_static, bias, w_head, b_head, stroke_table, pitch_table,
+ *         na, nf, nph, amp0, f0, step_a, step_f); 1 on success, 0 with an exception set */
+static int direct_init(direct_t *d, PyObject *spec, PyObject *memo, PyObject *err, PyObject *trim,
+                       Py_ssize_t memo_size, Py_ssize_t cap) {
+  PyObject *capsule, *o[N_VIEWS];
+  memset(d, 0, sizeof *d);
+  if (!PyArg_ParseTuple(spec, "OiiOOOOOfOOiiidddd", &capsule, &d->K, &d->GP, &o[0], &o[1], &o[2], &o[3], &o[4],
+                        &d->bhead, &o[5], &o[6], &d->na, &d->nf, &d->nph, &d->amp0, &d->f0, &d->step_a, &d->step_f))
+    return 0;
+  d->api = (const fused_api_t *)PyCapsule_GetPointer(capsule, "finsim.surrogate._fused_lstm._C_API");
+  if (!d->api) return 0;
+  if (d->api->version != 1 || !PyDict_Check(memo) || !PyCallable_Check(err) || !PyCallable_Check(trim)) {
+    PyErr_SetString(PyExc_ValueError, "pattern kernel: bad direct-model spec");
+    return 0;
+  }
+  for (int i = 0; i < N_VIEWS; i++) {
+    if (PyObject_GetBuffer(o[i], &d->views[i], PyBUF_C_CONTIGUOUS) < 0) {
+      direct_release(d);
+      return 0;
+    }
+    d->n_views++;
+  }
+  const Py_ssize_t HP = (d->K + 15) / 16 * 16;
+  d->work = (float *)malloc(sizeof(float) * (size_t)((2 * d->GP + 4 * HP) * cap + 16));
+  d->stroke = (double *)malloc(sizeof(double) * 50 * (size_t)cap);
+  d->pitch = (double *)malloc(sizeof(double) * 50 * (size_t)cap);
+  if (!d->work || !d->stroke || !d->pitch) {
+    direct_release(d);
+    PyErr_NoMemory();
+    return 0;
+  }
+  d->memo = memo;
+  d->err = err;
+  d->trim = trim;
+  d->memo_size = memo_size;
+  return 1;
+}
+
+/* Thrust (N) of n positive-half gaits g (n, 4) into t: memoised ones from the memo, the rest
+ * packed into gbuf and run through the kernel into tbuf (then memoised, in order). Returns the
+ * forward calls made (0 or 1), or -1 with an exception set. */
+static int direct_thrust(direct_t *d, const double *g, Py_ssize_t n, double *t, double *gbuf, double *tbuf) {
+  PyObject *keys[96];
+  Py_ssize_t miss[96], n_miss = 0;
+  int made = -1;
+  if (n > 96) {
+    PyErr_SetString(PyExc_ValueError, "pattern kernel: batch too large");
+    return -1;
+  }
+  for (Py_ssize_t i = 0; i < n; i++) keys[i] = NULL;
+  for (Py_ssize_t i = 0; i < n; i++) {
+    PyObject *key = PyBytes_FromStringAndSize((const char *)(g + 4 * i), 4 * (Py_ssize_t)sizeof(double));
+    if (!key) goto out;
+    PyObject *v = PyDict_GetItemWithError(d->memo, key); /* borrowed */
+    if (v) {
+      t[i] = PyFloat_AsDouble(v);
+      Py_DECREF(key);
+      if (t[i] == -1.0 && PyErr_Occurred()) goto out;
+    } else if (PyErr_Occurred()) {
+      Py_DECREF(key);
+      goto out;
+    } else {
+      keys[i] = key;
+      memcpy(gbuf + 4 * n_miss, g + 4 * i, sizeof(double) * 4);
+      miss[n_miss++] = i;
+    }
+  }
+  if (!n_miss) {
+    made = 0;
+    goto out;
+  }
+  {
+    const double *s50 = (const double *)d->views[5].buf, *prow = (const double *)d->views[6].buf;
+    d->api->motor_angles((int)n_miss, gbuf, s50, prow, d->na, d->nf, d->nph, d->amp0, d->f0, d->step_a, d->step_f,
+                         d->stroke, d->pitch);
+    d->api->lstm_mean((int)n_miss, d->K, d->GP, (const float *)d->views[0].buf, (const float *)d->views[1].buf,
+                      (const float *)d->views[2].buf, (const float *)d->views[3].buf,
+                      (const float *)d->views[4].buf, d->bhead, gbuf, d->stroke, d->pitch, d->work, tbuf);
+  }
+  for (Py_ssize_t j = 0; j < n_miss; j++) {
+    if (!isfinite(tbuf[j])) { /* Objective._check_thrust's error, raised in Python */
+      PyObject *r = PyObject_CallFunction(d->err, "n", n_miss);
+      Py_XDECREF(r);
+      if (!PyErr_Occurred()) PyErr_SetString(PyExc_ValueError, "forward model: non-finite thrust");
+      goto out;
+    }
+  }
+  for (Py_ssize_t j = 0; j < n_miss; j++) {
+    t[miss[j]] = tbuf[j];
+    PyObject *v = PyFloat_FromDouble(tbuf[j]);
+    if (!v || PyDict_SetItem(d->memo, keys[miss[j]], v) < 0) {
+      Py_XDECREF(v);
+      goto out;
+    }
+    Py_DECREF(v);
+  }
+  if (PyDict_Size(d->memo) > d->memo_size) {
+    PyObject *r = PyObject_CallNoArgs(d->trim);
+    if (!r) goto out;
+    Py_DECREF(r);
+  }
+  made = 1;
+out:
+  for (Py_ssize_t i = 0; i < n; i++) Py_XDECREF(keys[i]);
+  return made;
+}
+
 typedef struct {
   double steps[4], lo[4], hi[4], s_a, s_b, p_a, p_b;
   double zc[4], target, w_t, w_k;
@@ -56,6 +198,7 @@ typedef struct {
   Py_ssize_t cap_batch;
   double line_batch_d;
   int line_batch;
+  direct_t *direct; /* or NULL: the callback fn */
 } ctx_t;
 
 /* numpy's maximum / minimum inside clip: NaN in the first argument propagates */
@@ -162,23 +305,31 @@ static int evaluate(ctx_t *c, const double *z, int k, double *f) {
       PyErr_SetString(PyExc_ValueError, "pattern kernel: batch buffer too small");
       return -1;
     }
-    double sign[96];
+    double sign[96], pos[4 * 96], tv[96];
     for (int j = 0; j < n_new; j++) {
       const double *zi = z + 4 * new_idx[j];
-      double *g = c->gbuf + 4 * j;
+      double *g = pos + 4 * j;
       for (int i = 0; i < 4; i++) g[i] = zi[i] * c->steps[i];
       sign[j] = g[1] < 0 ? -1.0 : 1.0;
       g[1] = fabs(g[1]);
     }
-    PyObject *r = PyObject_CallFunction(c->fn, "n", (Py_ssize_t)n_new);
-    if (!r) return -1;
-    long made = PyLong_AsLong(r); /* forward calls the callback made: 0 when memoised */
-    Py_DECREF(r);
-    if (made == -1 && PyErr_Occurred()) return -1;
+    long made;
+    if (c->direct) {
+      made = direct_thrust(c->direct, pos, n_new, tv, c->gbuf, c->tbuf);
+      if (made < 0) return -1;
+    } else {
+      memcpy(c->gbuf, pos, sizeof(double) * 4 * (size_t)n_new);
+      PyObject *r = PyObject_CallFunction(c->fn, "n", (Py_ssize_t)n_new);
+      if (!r) return -1;
+      made = PyLong_AsLong(r); /* forward calls the callback made: 0 when memoised */
+      Py_DECREF(r);
+      if (made == -1 && PyErr_Occurred()) return -1;
+      memcpy(tv, c->tbuf, sizeof(double) * (size_t)n_new);
+    }
     c->n_calls += made;
     c->n_evals += n_new;
     for (int j = 0; j < n_new; j++)
-      if (add_entry(c, keys + 4 * new_idx[j], sign[j] * c->tbuf[j]) < 0) return -1;
+      if (add_entry(c, keys + 4 * new_idx[j], sign[j] * tv[j]) < 0) return -1;
   }
   for (int i = 0; i < k; i++) {
     Py_ssize_t e = find(c, keys + 4 * i);
@@ -384,14 +535,21 @@ static PyObject *run(PyObject *self, PyObject *args) {
   double target, w_t, w_k, mesh, precision, divider;
   long max_evals, n_evals, n_calls;
   int line_batch, sufail, speculative;
-  PyObject *fn;
-  if (!PyArg_ParseTuple(args, "y*y*y*dddllldddiiiy*y*Ow*w*", &zsb, &zcb, &db, &target, &w_t, &w_k,
+  PyObject *fn, *spec = Py_None, *memo = Py_None, *err = Py_None, *trim = Py_None;
+  Py_ssize_t memo_size = 0;
+  if (!PyArg_ParseTuple(args, "y*y*y*dddllldddiiiy*y*Ow*w*|OOOOn", &zsb, &zcb, &db, &target, &w_t, &w_k,
                         &max_evals, &n_evals, &n_calls, &mesh, &precision, &divider, &line_batch,
-                        &sufail, &speculative, &czb, &ctb, &fn, &gb, &tb))
+                        &sufail, &speculative, &czb, &ctb, &fn, &gb, &tb, &spec, &memo, &err, &trim, &memo_size))
     return NULL;
   PyObject *ret = NULL;
   ctx_t c;
+  direct_t direct;
   memset(&c, 0, sizeof c);
+  memset(&direct, 0, sizeof direct);
+  if (spec != Py_None) {
+    if (!direct_init(&direct, spec, memo, err, trim, memo_size, 96)) goto done;
+    c.direct = &direct;
+  }
   Py_ssize_t n0 = ctb.len / (Py_ssize_t)sizeof(double);
   if (zsb.len != 4 * (Py_ssize_t)sizeof(double) || zcb.len != 4 * (Py_ssize_t)sizeof(double) ||
       db.len != 16 * (Py_ssize_t)sizeof(double) || czb.len != 4 * n0 * (Py_ssize_t)sizeof(double) ||
@@ -482,6 +640,7 @@ static PyObject *run(PyObject *self, PyObject *args) {
   }
 done:
   free(c.cache);
+  if (c.direct) direct_release(c.direct);
   PyBuffer_Release(&zsb);
   PyBuffer_Release(&zcb);
   PyBuffer_Release(&db);
@@ -498,15 +657,22 @@ done:
  * (key tuple -> (signed thrust, nan)) and the losses, in the Python statements' order.
  *
  * terms(z (k, 4), cache dict, z_current (4), steps (4), target, w_t, w_k, fill, gbuf, tbuf,
- *       loss, thrust, lt, lk) -> number of new points (the caller adds it to n_evals) */
+ *       loss, thrust, lt, lk[, spec, memo, err, trim, memo_size])
+ *   -> (new points (the caller adds them to n_evals), forward calls made by the direct model)
+ * With spec (the fused kernel and the memo, see direct_init) the new points' thrusts come from
+ * direct_thrust; without, from fill(n), which counts its own calls (0 returned here). */
 static PyObject *terms(PyObject *self, PyObject *args) {
   Py_buffer zb, zcb, sb, gb, tb, lb, thb, ltb, lkb;
-  PyObject *cache, *fill;
+  PyObject *cache, *fill, *spec = Py_None, *memo = Py_None, *err = Py_None, *trim = Py_None;
+  Py_ssize_t memo_size = 0;
   double target, w_t, w_k;
-  if (!PyArg_ParseTuple(args, "y*O!y*y*dddOw*w*w*w*w*w*", &zb, &PyDict_Type, &cache, &zcb, &sb, &target, &w_t,
-                        &w_k, &fill, &gb, &tb, &lb, &thb, &ltb, &lkb))
+  if (!PyArg_ParseTuple(args, "y*O!y*y*dddOw*w*w*w*w*w*|OOOOn", &zb, &PyDict_Type, &cache, &zcb, &sb, &target,
+                        &w_t, &w_k, &fill, &gb, &tb, &lb, &thb, &ltb, &lkb, &spec, &memo, &err, &trim, &memo_size))
     return NULL;
   PyObject *ret = NULL, **keys = NULL;
+  direct_t direct;
+  int have_direct = 0;
+  double *pos = NULL, *tv = NULL;
   Py_ssize_t k = zb.len / (Py_ssize_t)(4 * sizeof(double)), n_keys = 0;
   Py_ssize_t cap = tb.len / (Py_ssize_t)sizeof(double);
   if (zb.len != k * 4 * (Py_ssize_t)sizeof(double) || zcb.len != 4 * (Py_ssize_t)sizeof(double) ||
@@ -523,7 +689,17 @@ static PyObject *terms(PyObject *self, PyObject *args) {
     keys = (PyObject **)calloc((size_t)(k ? k : 1), sizeof(PyObject *));
     Py_ssize_t *new_idx = (Py_ssize_t *)malloc(sizeof(Py_ssize_t) * (size_t)(k ? k : 1));
     double *sign = (double *)malloc(sizeof(double) * (size_t)(k ? k : 1));
-    if (!keys || !new_idx || !sign) {
+    pos = (double *)malloc(sizeof(double) * 4 * (size_t)(k ? k : 1));
+    tv = (double *)malloc(sizeof(double) * (size_t)(k ? k : 1));
+    if (spec != Py_None && k <= 96) {
+      if (!direct_init(&direct, spec, memo, err, trim, memo_size, 96)) {
+        free(new_idx);
+        free(sign);
+        goto done;
+      }
+      have_direct = 1;
+    }
+    if (!keys || !new_idx || !sign || !pos || !tv) {
       free(new_idx);
       free(sign);
       PyErr_NoMemory();
@@ -559,23 +735,28 @@ static PyObject *terms(PyObject *self, PyObject *args) {
         }
       }
       if (failed || seen) continue;
-      double *row = g + 4 * n_new;
+      double *row = pos + 4 * n_new;
       for (int c = 0; c < 4; c++) row[c] = z[4 * i + c] * st[c];
       sign[n_new] = row[1] < 0 ? -1.0 : 1.0;
       row[1] = fabs(row[1]);
       new_idx[n_new++] = i;
     }
+    long made = 0;
     if (!failed && n_new) {
-      PyObject *r = PyObject_CallFunction(fill, "n", n_new);
-      if (!r) {
-        failed = 1;
+      if (have_direct) {
+        made = direct_thrust(&direct, pos, n_new, tv, g, t);
+        if (made < 0) failed = 1;
       } else {
-        Py_DECREF(r);
-        for (Py_ssize_t j = 0; j < n_new && !failed; j++) {
-          PyObject *v = Py_BuildValue("(dd)", sign[j] * t[j], Py_NAN);
-          if (!v || PyDict_SetItem(cache, keys[new_idx[j]], v) < 0) failed = 1;
-          Py_XDECREF(v);
-        }
+        memcpy(g, pos, sizeof(double) * 4 * (size_t)n_new);
+        PyObject *r = PyObject_CallFunction(fill, "n", n_new); /* counts its own calls */
+        if (!r) failed = 1;
+        Py_XDECREF(r);
+        if (!failed) memcpy(tv, t, sizeof(double) * (size_t)n_new);
+      }
+      for (Py_ssize_t j = 0; j < n_new && !failed; j++) {
+        PyObject *v = Py_BuildValue("(dd)", sign[j] * tv[j], Py_NAN);
+        if (!v || PyDict_SetItem(cache, keys[new_idx[j]], v) < 0) failed = 1;
+        Py_XDECREF(v);
       }
     }
     for (Py_ssize_t i = 0; i < k && !failed; i++) {
@@ -601,9 +782,12 @@ static PyObject *terms(PyObject *self, PyObject *args) {
     }
     free(new_idx);
     free(sign);
-    if (!failed) ret = PyLong_FromSsize_t(n_new);
+    if (!failed) ret = Py_BuildValue("(nl)", n_new, made);
   }
 done:
+  if (have_direct) direct_release(&direct);
+  free(pos);
+  free(tv);
   if (keys) {
     for (Py_ssize_t i = 0; i < n_keys; i++) Py_DECREF(keys[i]);
     free(keys);

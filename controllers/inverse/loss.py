@@ -241,6 +241,13 @@ def project_z_row(z) -> np.ndarray:
     return np.array([g0 / _STEPS_F[0], g1 / _STEPS_F[1], ff / _STEPS_F[2], g3 / _STEPS_F[3]])
 
 
+def trim_memo(memo: dict) -> None:
+    """Drop the oldest half of a thrust memo beyond ``MEMO_SIZE // 2`` (insertion order):
+    bounded memory; a kept value never changes."""
+    for k in list(itertools.islice(memo, len(memo) - MEMO_SIZE // 2)):
+        del memo[k]
+
+
 def motor_to_positive(m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Positive-half gaits ``(k, 4)`` and thrust signs ``(k,)`` of motor commands ``(k, 4)``.
 
@@ -335,6 +342,8 @@ class Objective:
         # model's validation (same values): what every call would otherwise pay again
         fast = getattr(forward_model, "unchecked_positive_mean_thrust_n", None) if self.memo is not None else None
         self._thrust_fn = fast if callable(fast) else forward_model.mean_thrust_n
+        # and the compiled paths call the fused kernel themselves (_pattern.c, direct_thrust)
+        self.kernel_spec = getattr(forward_model, "kernel_spec", None) if self.memo is not None else None
         self._kbuf = None  # the compiled terms' gait and thrust buffers, made at first use
 
     @property
@@ -420,9 +429,8 @@ class Objective:
             for i, t in zip(miss, out.tolist()):
                 vals[i] = t
                 memo[keys[i]] = t
-            if len(memo) > MEMO_SIZE:  # the oldest half goes (insertion order): bounded, and
-                for k in list(itertools.islice(memo, len(memo) - MEMO_SIZE // 2)):  # values never change
-                    del memo[k]
+            if len(memo) > MEMO_SIZE:
+                trim_memo(memo)
             if len(miss) == len(keys):
                 return out
         return np.array(vals, dtype=float)
@@ -506,9 +514,24 @@ class Objective:
             tbuf[:k] = self.model_thrust(gbuf[:k].copy())
 
         loss, thrust, lt, lk = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
-        self.n_evals += _objective_kernel.terms(z, self._cache, np.ascontiguousarray(self.z_current), _STEPS, self.target_n,
-                                                self.w_t, self.w_k, fill, gbuf, tbuf, loss, thrust, lt, lk)
+        n_new, n_calls = _objective_kernel.terms(
+            z, self._cache, np.ascontiguousarray(self.z_current), _STEPS, self.target_n, self.w_t, self.w_k,
+            fill, gbuf, tbuf, loss, thrust, lt, lk, *self.direct_args(gbuf, tbuf))
+        self.n_evals += n_new
+        self.n_calls += n_calls
         return (loss, thrust, lt, lk, np.zeros(n))
+
+    def direct_args(self, gbuf: np.ndarray, tbuf: np.ndarray) -> tuple:
+        """The compiled paths' optional arguments for the direct kernel call: ``(spec, memo,
+        err, trim, MEMO_SIZE)``, or ``()`` without it. ``err(n)`` raises the error
+        :meth:`model_thrust` raises for the non-finite thrusts ``tbuf[:n]`` of ``gbuf[:n]``."""
+        if self.kernel_spec is None or self.memo is None:
+            return ()
+
+        def err(k: int) -> None:
+            self._check_thrust(gbuf[:k].copy(), tbuf[:k].copy())
+
+        return (self.kernel_spec, self.memo, err, lambda: trim_memo(self.memo), MEMO_SIZE)
 
     def _terms_python(self, z: np.ndarray):
         """(loss, thrust_n, thrust_loss_n, kinematic_loss, efficiency_loss) of rows ``z``."""

@@ -212,7 +212,8 @@ class PatternSearcher(Searcher):
             np.ascontiguousarray(obj.z_start, dtype=float), np.ascontiguousarray(obj.z_current, dtype=float),
             _KERNEL_DOMAIN, obj.target_n, obj.w_t, obj.w_k, obj.max_evals, obj.n_evals, obj.n_calls,
             self.mesh, self.precision, self.mesh_divider, self.line_batch,
-            int(self.search_upon_failure), int(self.speculative_poll), cz, ct, thrust, gbuf, tbuf)
+            int(self.search_upon_failure), int(self.speculative_poll), cz, ct, thrust, gbuf, tbuf,
+            *obj.direct_args(gbuf, tbuf))
         nan = float("nan")
         keys = np.frombuffer(keys).reshape(-1, 4).tolist()
         obj._cache = {tuple(k): (t, nan) for k, t in zip(keys, np.frombuffer(thr).tolist())}

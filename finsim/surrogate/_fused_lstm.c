@@ -378,6 +378,17 @@ done:
   return ret;
 }
 
+/* The two kernels for other C extensions (controllers/inverse/_pattern.c calls them
+ * directly, without a Python call per batch): a capsule "_C_API" holding this table. */
+typedef struct {
+  int version;
+  void (*lstm_mean)(int, int, int, const float *, const float *, const float *, const float *, const float *,
+                    float, const double *, const double *, const double *, float *, double *);
+  void (*motor_angles)(int, const double *, const double *, const double *, int, int, int, double, double, double,
+                       double, double *, double *);
+} fused_api_t;
+static fused_api_t fused_api = {1, lstm_mean, motor_angles};
+
 static PyMethodDef methods[] = {
     {"motor_angles", py_motor_angles, METH_VARARGS,
      "motor_angles(n, gaits, stroke_table, pitch_table, na, nf, nph, amp0, f0, step_a, step_f, stroke, pitch):\n"
@@ -400,6 +411,12 @@ PyMODINIT_FUNC PyInit__fused_lstm(void) {
   const char *simd = "generic";
 #endif
   if (m != NULL && PyModule_AddStringConstant(m, "SIMD", simd) < 0) {
+    Py_DECREF(m);
+    return NULL;
+  }
+  PyObject *cap = m ? PyCapsule_New(&fused_api, "finsim.surrogate._fused_lstm._C_API", NULL) : NULL;
+  if (m != NULL && (cap == NULL || PyModule_AddObject(m, "_C_API", cap) < 0)) {
+    Py_XDECREF(cap);
     Py_DECREF(m);
     return NULL;
   }

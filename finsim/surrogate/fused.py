@@ -129,6 +129,17 @@ class FusedMeanLSTM:
                             float(angles._amp0), float(angles._f0),
                             float(motor_mod.TABLE_AMP_STEP_DEG), float(motor_mod.TABLE_FREQ_STEP_HZ))
 
+    def c_spec(self):
+        """What ``controllers/inverse/_pattern.c`` needs to call this kernel directly (its
+        capsule, the weights, the motor tables), or None without the motor tables or the
+        capsule. The arrays are this object's own, so the tuple must not outlive it."""
+        api = getattr(_fused_lstm, "_C_API", None)
+        if self._angles is None or api is None:
+            return None
+        s50, prow, na, nf, nph, amp0, f0, step_a, step_f = self._angles
+        return (api, self.hidden, self.columns, self.w_hh, self.w_angles, self.w_static, self.bias,
+                self.w_head, self.b_head, s50, prow, na, nf, nph, amp0, f0, step_a, step_f)
+
     def _work_for(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Scratch for batch size ``n``: the kernel's (base, gate pre-activations, two h
         buffers, c, sum of h) and the stroke and pitch histories ``(n, 50)``."""

@@ -365,6 +365,7 @@ class LSTMForwardModel(_FastFold, SymmetricForwardModel):
         self._use_onnx_below = ONNX_BELOW if (backend == "auto" and onnxruntime_available()) else 0
         use_fused = backend == "fused" or (backend == "auto" and fused_mod.preferred())
         self._fused = fused_mod.FusedMeanLSTM(self.module, zscore, self.angles) if use_fused else None
+        self._kernel_spec = None
 
     @property
     def batch_invariant(self) -> bool:
@@ -373,6 +374,16 @@ class LSTMForwardModel(_FastFold, SymmetricForwardModel):
         ``tests/test_surrogate_fused.py``). The searchers then memoise thrusts across
         searches (:class:`finsim.controllers.inverse.loss.Objective`, ``memo``)."""
         return self._fused is not None and self.backend in ("auto", "fused")
+
+    @property
+    def kernel_spec(self):
+        """The fused kernel for a direct call from the compiled searchers
+        (:meth:`finsim.surrogate.fused.FusedMeanLSTM.c_spec`), or None off its path."""
+        if self._fused is None or self.backend not in ("auto", "fused"):
+            return None
+        if self._kernel_spec is None:
+            self._kernel_spec = self._fused.c_spec()
+        return self._kernel_spec
 
     def unchecked_positive_mean_thrust_n(self, gaits: np.ndarray) -> np.ndarray:
         """``mean_thrust_n`` of positive-half gaits ``(n, 4)`` float64 that are already in
