@@ -24,7 +24,11 @@ a repeat finds only what the chain's earlier calls memoised. Every call is timed
 ``timeit`` does: the machine is shared, and other processes only ever add time); the
 table gives the median, p99 and worst over calls of those per-call times, and the mean /
 max forward calls and evaluated gaits per search (the load-independent cost), and the
-searcher's construction time (the map build, or its load from the disk cache). One
+searcher's construction time (the map build, or its load from the disk cache). The
+``--retime`` slowest calls are then timed ``--retime-repeats`` more times each (from the
+same memo, the same rng seed) and the table gives p99 and worst again with those
+minima: this machine's speed drifts by 10-25 % over seconds, and a call that met such a
+stretch in all its repeats is otherwise reported at the machine's cost, not its own. One
 torch thread. Reference in the same run: plain ``nn.LSTM(6, 100)`` at batch 50
 (``bench_reference.py``); the load average is printed before and after.
 """
@@ -33,6 +37,7 @@ from __future__ import annotations
 
 from bench_reference import load_average, lstm_reference_ms, stats_ms  # noqa: I001  (first: pins thread pools)
 import argparse
+import heapq
 import time
 
 import numpy as np
@@ -54,6 +59,8 @@ def main(argv=None) -> int:
     p.add_argument("--repeats", type=int, default=5, help="timings per call (minimum taken)")
     p.add_argument("--searchers", default=",".join(SEARCHERS), help="comma-separated names")
     p.add_argument("--requests", default="paper,signed", help="comma-separated: paper, signed")
+    p.add_argument("--retime", type=int, default=20, help="slowest calls re-timed at the end")
+    p.add_argument("--retime-repeats", type=int, default=10, help="repeats of each re-timed call")
     args = p.parse_args(argv)
     one_torch_thread()
     load0 = load_average()
@@ -61,8 +68,9 @@ def main(argv=None) -> int:
     ref = lstm_reference_ms()
     names = [n.strip() for n in args.searchers.split(",") if n.strip()]
     kinds = [k.strip() for k in args.requests.split(",") if k.strip()]
-    lines = ["| requests | searcher | median ms | p99 ms | worst ms | mean calls | max calls | "
-             "max gaits | reversals | build s |", "|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| requests | searcher | median ms | p99 ms | worst ms | p99 ms, re-timed | worst ms, re-timed | "
+             "mean calls | max calls | max gaits | reversals | build s |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     bar = progress(total=len(names) * len(kinds) * 3 * 10 * args.per_set, desc="benchmark", unit="call")
     for kind in kinds:
         lo, hi = RANGES[kind]
@@ -73,6 +81,7 @@ def main(argv=None) -> int:
             s = make_searcher(name, model)
             build_s = time.perf_counter() - t0
             times, calls, evals, n_rev = [], [], [], 0
+            slow: list = []  # heap of the --retime slowest calls: (ms, index, inputs, memo before)
             for wt in synthetic.THRUST_WEIGHTS:
                 for k, (_, reqs) in enumerate(sets):
                     cur = synthetic.INITIAL_GAIT.copy()
@@ -93,12 +102,30 @@ def main(argv=None) -> int:
                             r = s.search(float(target), cur, wt, 1 - wt, rng=rng)
                             ts.append(time.perf_counter() - t1)
                         times.append(1e3 * min(ts))
+                        if args.retime > 0 and (len(slow) < args.retime or times[-1] > slow[0][0]):
+                            item = (times[-1], len(times) - 1, (float(target), cur, wt, [k, i]), memo0)
+                            (heapq.heappush if len(slow) < args.retime else heapq.heapreplace)(slow, item)
                         calls.append(r.n_calls)
                         evals.append(r.n_evals)
                         cur = r.gait
                         bar.update(1)
             med, p99, worst = stats_ms(times)
-            lines.append(f"| {kind} | {name} | {med:.3f} | {p99:.3f} | {worst:.3f} | "
+            # The slowest calls again, each from its own memo, more repeats: a call that was slow
+            # only because the machine was (this one's speed drifts by 10-25 % over seconds) is
+            # then timed at its own cost; one that is slow by itself stays slow. Its time is the
+            # minimum over all its repeats, as for every other call.
+            retimed = list(times)
+            for _, j, (target, cur, wt, seed), memo0 in slow:
+                for _ in range(args.retime_repeats):
+                    if memo0 is not None:
+                        s.memo.clear()
+                        s.memo.update(memo0)
+                    rng = np.random.default_rng(seed)
+                    t1 = time.perf_counter()
+                    s.search(target, cur, wt, 1 - wt, rng=rng)
+                    retimed[j] = min(retimed[j], 1e3 * (time.perf_counter() - t1))
+            _, p99_r, worst_r = stats_ms(retimed)
+            lines.append(f"| {kind} | {name} | {med:.3f} | {p99:.3f} | {worst:.3f} | {p99_r:.3f} | {worst_r:.3f} | "
                          f"{np.mean(calls):.2f} | {np.max(calls)} | {np.max(evals)} | {n_rev} | {build_s:.2f} |")
     bar.close()
     ref2 = lstm_reference_ms()
