@@ -190,3 +190,18 @@ def test_sweep_bad_workers_is_refused_before_the_folder_is_claimed(tmp_path, cap
     assert main(["sweep", str(config), "--workers", "0", "--overwrite", "--out", str(out)]) == 2
     assert "--workers = 0" in capsys.readouterr().err
     assert not out.exists()  # nothing claimed, nothing emptied
+
+
+def test_a_searcher_option_error_leaves_no_header_only_csv(tmp_path, capsys):
+    """A bad option value reaches the searcher's constructor inside the run: exit 2, the
+    option named, and no CSV of a run that never made a cycle."""
+    from finsim.cli import main
+
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text("[searcher_options.gps]\nkernel = 1\n")
+    out = tmp_path / "run"
+    code = main(["closed-loop", "--config", str(cfg), "--searchers", "gps", "--weights", "0.95",
+                 "--targets", "1", "--cycles-per-target", "2", "--workers", "1", "--out", str(out)])
+    assert code == 2
+    assert "kernel = 1.0" in capsys.readouterr().err
+    assert not list(out.glob("*.csv"))

@@ -262,6 +262,13 @@ def run_closed_loop(config: ClosedLoopConfig, searcher: str, w_t: float,
                 v.append(row[k])
             if progress is not None:
                 progress(1)
+    except BaseException:
+        # a run that fails before its first cycle (a bad searcher option, a broken model)
+        # leaves no header-only file behind; an interrupted run keeps the cycles it wrote
+        if fh is not None and write_header and not lt:
+            fh.close()
+            Path(csv_path).unlink(missing_ok=True)
+        raise
     finally:
         if fh is not None:
             fh.close()
