@@ -225,11 +225,51 @@ def test_current_gait_fast_path_raises_what_the_full_check_raises(bad, match):
         loss_mod.check_current_gait(list(bad))  # the full path (not a float64 ndarray)
 
 
-def test_unchecked_thrust_path_gives_the_checked_values(lstm):
-    g = np.array([[20.0, 15.0, 1.0, 0.0], [40.0, 30.0, 1.5, 0.05], [0.0, 0.0, 0.75, -0.0625]])
-    np.testing.assert_array_equal(lstm.unchecked_positive_mean_thrust_n(g), lstm.mean_thrust_n(g))
-    lean = lstm.with_backend("lean")
-    np.testing.assert_array_equal(lean.unchecked_positive_mean_thrust_n(g), lean.mean_thrust_n(g))
+def test_a_subclass_that_changes_the_mean_path_gets_no_memo_and_its_own_values(lstm):
+    """A subclass of the LSTM model with its own ``_positive_mean_thrust_n`` is not vouched
+    for: no memo, no direct kernel call, so every searcher reports the subclass's thrust."""
+
+    class Plus(type(lstm)):
+        def _positive_mean_thrust_n(self, gaits):
+            return super()._positive_mean_thrust_n(gaits) + 0.3
+
+    plus = Plus(lstm.module, lstm.zscore)
+    assert not plus.batch_invariant and plus.kernel_spec is None
+    for name in ("gps", "mc", "map"):
+        s = make_searcher(name, plus)
+        assert s.memo is None
+        r = s.search(0.8, synthetic.INITIAL_GAIT, 0.9, 0.1)
+        assert r.thrust_n == pytest.approx(float(plus.mean_thrust_n(r.gait[None])[0]), abs=1e-12)
+
+
+@pytest.mark.parametrize("bad", [[np.nan, 1.0, 6.0, 0.0], [1.0, np.nan, 6.0, 0.0], [1.0, 1.0, np.nan, 0.0],
+                                 [1.0, 1.0, 6.0, np.nan], [40.0, 1.0, 6.0, 0.0]])
+def test_objective_refuses_a_point_outside_the_domain_with_the_memo(lstm, bad):
+    """The Objective is public: a non-finite or out-of-bounds point asked with a memo (the
+    direct kernel call) gets the model's named error, is not memoised, and never reaches
+    the kernel's tables (z = 40 is 200 deg of stroke)."""
+    s = make_searcher("gps", lstm)
+    obj = s.objective(0.5, synthetic.INITIAL_GAIT, 0.9, 0.1)
+    n = len(s.memo)
+    with pytest.raises(ValueError):
+        obj.evaluate(np.array([bad]))
+    assert len(s.memo) == n
+
+
+def test_huge_budget_runs_on_both_paths():
+    a = make_searcher("gps", SurfaceModel(), max_evals=2**63, kernel=pattern._pattern is not None)
+    b = make_searcher("gps", SurfaceModel(), max_evals=2**63, kernel=False)
+    assert _fields(a.search(0.7, synthetic.INITIAL_GAIT, 0.9, 0.1)) == _fields(b.search(0.7, synthetic.INITIAL_GAIT, 0.9, 0.1))
+
+
+def test_memo_follows_the_searchers_model(lstm):
+    s = make_searcher("gps", lstm)
+    s.search(0.5, synthetic.INITIAL_GAIT, 0.9, 0.1)
+    assert s.memo
+    s.forward_model = InvariantSurface()  # another model: nothing memoised is its own
+    r = s.search(0.5, synthetic.INITIAL_GAIT, 0.9, 0.1)
+    assert r.thrust_n == pytest.approx(float(s.forward_model.mean_thrust_n(r.gait[None])[0]), abs=1e-12)
+    assert all(len(k) == 32 for k in s.memo) and len(s.memo) <= r.n_evals + 1
 
 
 @pytest.mark.skipif(loss_mod._objective_kernel is None, reason="controllers/inverse/_pattern.c not built")

@@ -64,8 +64,9 @@ typedef struct {
   int K, GP, na, nf, nph;
   float bhead;
   double amp0, f0, step_a, step_f;
-  PyObject *memo, *err, *trim; /* borrowed: the memo dict, err(n) raises for gbuf/tbuf[:n], trim() */
+  PyObject *memo, *err, *trim; /* borrowed: the memo dict, err(n, kernel_ran), trim() */
   Py_ssize_t memo_size;
+  double lo[4], hi[4]; /* the gaits the kernel takes (else err(n, 0): the model's checked call) */
   float *work;
   double *stroke, *pitch;
 } direct_t;
@@ -83,7 +84,7 @@ static void direct_release(direct_t *d) {
 /* spec = (capsule, K, GP, w_hh, w_angles, w_static, bias, w_head, b_head, stroke_table, pitch_table,
  *         na, nf, nph, amp0, f0, step_a, step_f); 1 on success, 0 with an exception set */
 static int direct_init(direct_t *d, PyObject *spec, PyObject *memo, PyObject *err, PyObject *trim,
-                       Py_ssize_t memo_size, Py_ssize_t cap) {
+                       Py_ssize_t memo_size, PyObject *bounds, Py_ssize_t cap) {
   PyObject *capsule, *o[N_VIEWS];
   memset(d, 0, sizeof *d);
   if (!PyArg_ParseTuple(spec, "OiiOOOOOfOOiiidddd", &capsule, &d->K, &d->GP, &o[0], &o[1], &o[2], &o[3], &o[4],
@@ -101,6 +102,31 @@ static int direct_init(direct_t *d, PyObject *spec, PyObject *memo, PyObject *er
       return 0;
     }
     d->n_views++;
+  }
+  {
+    Py_buffer bb;
+    if (PyObject_GetBuffer(bounds, &bb, PyBUF_C_CONTIGUOUS) < 0) {
+      direct_release(d);
+      return 0;
+    }
+    int ok = bb.len == 8 * (Py_ssize_t)sizeof(double);
+    if (ok) {
+      memcpy(d->lo, bb.buf, sizeof d->lo);
+      memcpy(d->hi, (const double *)bb.buf + 4, sizeof d->hi);
+    }
+    PyBuffer_Release(&bb);
+    /* the sizes the kernel reads (what _fused_lstm's own entry point checks) */
+    const Py_ssize_t f = sizeof(float), dd = sizeof(double), rows = (Py_ssize_t)d->na * d->nf;
+    const Py_ssize_t need[N_VIEWS] = {(Py_ssize_t)d->K * d->GP * f, 2 * (Py_ssize_t)d->GP * f,
+                                      4 * (Py_ssize_t)d->GP * f, (Py_ssize_t)d->GP * f, (Py_ssize_t)d->K * f,
+                                      rows * 50 * dd, rows * d->nph * dd};
+    ok = ok && d->K >= 1 && d->GP >= 4 * d->K && d->GP % 80 == 0 && d->na >= 2 && d->nf >= 2 && d->nph >= 1;
+    for (int i = 0; ok && i < N_VIEWS; i++) ok = d->views[i].len >= need[i];
+    if (!ok) {
+      direct_release(d);
+      PyErr_SetString(PyExc_ValueError, "pattern kernel: the direct-model spec does not fit its sizes");
+      return 0;
+    }
   }
   const Py_ssize_t HP = (d->K + 15) / 16 * 16;
   d->work = (float *)malloc(sizeof(float) * (size_t)((2 * d->GP + 4 * HP) * cap + 16));
@@ -152,6 +178,18 @@ static int direct_thrust(direct_t *d, const double *g, Py_ssize_t n, double *t, 
     goto out;
   }
   {
+    int takes = 1; /* every miss finite and within the bounds (NaN fails every comparison) */
+    for (Py_ssize_t j = 0; j < n_miss && takes; j++)
+      for (int c = 0; c < 4; c++)
+        if (!(gbuf[4 * j + c] >= d->lo[c] && gbuf[4 * j + c] <= d->hi[c])) takes = 0;
+    if (!takes) { /* the model's checked call on the batch fills tbuf, or raises */
+      PyObject *r = PyObject_CallFunction(d->err, "ni", n_miss, 0);
+      if (!r) goto out;
+      Py_DECREF(r);
+      goto memoise;
+    }
+  }
+  {
     const double *s50 = (const double *)d->views[5].buf, *prow = (const double *)d->views[6].buf;
     d->api->motor_angles((int)n_miss, gbuf, s50, prow, d->na, d->nf, d->nph, d->amp0, d->f0, d->step_a, d->step_f,
                          d->stroke, d->pitch);
@@ -161,12 +199,13 @@ static int direct_thrust(direct_t *d, const double *g, Py_ssize_t n, double *t, 
   }
   for (Py_ssize_t j = 0; j < n_miss; j++) {
     if (!isfinite(tbuf[j])) { /* Objective._check_thrust's error, raised in Python */
-      PyObject *r = PyObject_CallFunction(d->err, "n", n_miss);
+      PyObject *r = PyObject_CallFunction(d->err, "ni", n_miss, 1);
       Py_XDECREF(r);
       if (!PyErr_Occurred()) PyErr_SetString(PyExc_ValueError, "forward model: non-finite thrust");
       goto out;
     }
   }
+memoise:
   for (Py_ssize_t j = 0; j < n_miss; j++) {
     t[miss[j]] = tbuf[j];
     PyObject *v = PyFloat_FromDouble(tbuf[j]);
@@ -190,7 +229,7 @@ out:
 typedef struct {
   double steps[4], lo[4], hi[4], s_a, s_b, p_a, p_b;
   double zc[4], target, w_t, w_k;
-  long max_evals, n_evals, n_calls;
+  long long max_evals, n_evals, n_calls;
   entry *cache;
   Py_ssize_t n_cache, cap_cache;
   PyObject *fn;
@@ -533,13 +572,14 @@ static int search_upon_failure(ctx_t *c, double *x, double *fx, const double *po
 static PyObject *run(PyObject *self, PyObject *args) {
   Py_buffer zsb, zcb, db, czb, ctb, gb, tb;
   double target, w_t, w_k, mesh, precision, divider;
-  long max_evals, n_evals, n_calls;
+  long long max_evals, n_evals, n_calls;
   int line_batch, sufail, speculative;
-  PyObject *fn, *spec = Py_None, *memo = Py_None, *err = Py_None, *trim = Py_None;
+  PyObject *fn, *spec = Py_None, *memo = Py_None, *err = Py_None, *trim = Py_None, *bounds = Py_None;
   Py_ssize_t memo_size = 0;
-  if (!PyArg_ParseTuple(args, "y*y*y*dddllldddiiiy*y*Ow*w*|OOOOn", &zsb, &zcb, &db, &target, &w_t, &w_k,
+  if (!PyArg_ParseTuple(args, "y*y*y*dddLLLdddiiiy*y*Ow*w*|OOOOnO", &zsb, &zcb, &db, &target, &w_t, &w_k,
                         &max_evals, &n_evals, &n_calls, &mesh, &precision, &divider, &line_batch,
-                        &sufail, &speculative, &czb, &ctb, &fn, &gb, &tb, &spec, &memo, &err, &trim, &memo_size))
+                        &sufail, &speculative, &czb, &ctb, &fn, &gb, &tb, &spec, &memo, &err, &trim, &memo_size,
+                        &bounds))
     return NULL;
   PyObject *ret = NULL;
   ctx_t c;
@@ -547,7 +587,7 @@ static PyObject *run(PyObject *self, PyObject *args) {
   memset(&c, 0, sizeof c);
   memset(&direct, 0, sizeof direct);
   if (spec != Py_None) {
-    if (!direct_init(&direct, spec, memo, err, trim, memo_size, 96)) goto done;
+    if (!direct_init(&direct, spec, memo, err, trim, memo_size, bounds, 96)) goto done;
     c.direct = &direct;
   }
   Py_ssize_t n0 = ctb.len / (Py_ssize_t)sizeof(double);
@@ -636,7 +676,7 @@ static PyObject *run(PyObject *self, PyObject *args) {
       memcpy(kp + 4 * i, c.cache[i].k, sizeof(double) * 4);
       tp[i] = c.cache[i].t;
     }
-    ret = Py_BuildValue("(ddddlllNN)", x[0], x[1], x[2], x[3], n_iter, c.n_evals, c.n_calls, keys, thr);
+    ret = Py_BuildValue("(ddddlLLNN)", x[0], x[1], x[2], x[3], n_iter, c.n_evals, c.n_calls, keys, thr);
   }
 done:
   free(c.cache);
@@ -663,11 +703,12 @@ done:
  * direct_thrust; without, from fill(n), which counts its own calls (0 returned here). */
 static PyObject *terms(PyObject *self, PyObject *args) {
   Py_buffer zb, zcb, sb, gb, tb, lb, thb, ltb, lkb;
-  PyObject *cache, *fill, *spec = Py_None, *memo = Py_None, *err = Py_None, *trim = Py_None;
+  PyObject *cache, *fill, *spec = Py_None, *memo = Py_None, *err = Py_None, *trim = Py_None, *bounds = Py_None;
   Py_ssize_t memo_size = 0;
   double target, w_t, w_k;
-  if (!PyArg_ParseTuple(args, "y*O!y*y*dddOw*w*w*w*w*w*|OOOOn", &zb, &PyDict_Type, &cache, &zcb, &sb, &target,
-                        &w_t, &w_k, &fill, &gb, &tb, &lb, &thb, &ltb, &lkb, &spec, &memo, &err, &trim, &memo_size))
+  if (!PyArg_ParseTuple(args, "y*O!y*y*dddOw*w*w*w*w*w*|OOOOnO", &zb, &PyDict_Type, &cache, &zcb, &sb, &target,
+                        &w_t, &w_k, &fill, &gb, &tb, &lb, &thb, &ltb, &lkb, &spec, &memo, &err, &trim, &memo_size,
+                        &bounds))
     return NULL;
   PyObject *ret = NULL, **keys = NULL;
   direct_t direct;
@@ -692,7 +733,7 @@ static PyObject *terms(PyObject *self, PyObject *args) {
     pos = (double *)malloc(sizeof(double) * 4 * (size_t)(k ? k : 1));
     tv = (double *)malloc(sizeof(double) * (size_t)(k ? k : 1));
     if (spec != Py_None && k <= 96) {
-      if (!direct_init(&direct, spec, memo, err, trim, memo_size, 96)) {
+      if (!direct_init(&direct, spec, memo, err, trim, memo_size, bounds, 96)) {
         free(new_idx);
         free(sign);
         goto done;

@@ -57,6 +57,11 @@ def per_model(forward_model, key, build: Callable[[], Any]):
     return cache[key]
 
 
+def _batch_invariant(forward_model) -> bool:
+    """Whether ``forward_model`` declares that it answers a gait the same in any batch."""
+    return getattr(forward_model, "batch_invariant", False) is True
+
+
 class Searcher:
     """Base of every searcher: ``search(target_thrust_n, current_gait, w_t, w_k, w_e, rng)``.
 
@@ -95,13 +100,20 @@ class Searcher:
         # the current gait is usually the last answer, so a search's first gaits are known.
         # Only where the model answers a gait the same in any batch (same bits: the fused
         # LSTM kernel computes each gait on its own), so the answers cannot change.
-        self.memo = {} if getattr(forward_model, "batch_invariant", False) is True else None
+        self.memo = {} if _batch_invariant(forward_model) else None
+        self._memo_model = forward_model  # the model whose values the memo holds
 
     def objective(self, target_thrust_n, current_gait, w_t, w_k, w_e=0.0) -> Objective:
         """The validated :class:`Objective` of one request (raises ``ValueError``)."""
-        return Objective(self.forward_model, target_thrust_n, current_gait, w_t, w_k, w_e,
+        model = self.forward_model
+        if model is not self._memo_model:  # another model: nothing memoised is its
+            self.memo = {} if _batch_invariant(model) else None
+            self._memo_model = model
+        # used while the model stays batch-invariant (a backend changed since: not, until back)
+        memo = self.memo if self.memo is not None and _batch_invariant(model) else None
+        return Objective(model, target_thrust_n, current_gait, w_t, w_k, w_e,
                          flow_speed_m_s=self.flow_speed_m_s, power_scale_w=self.power_scale_w,
-                         max_evals=self.max_evals, reversal=self.reversal, memo=self.memo)
+                         max_evals=self.max_evals, reversal=self.reversal, memo=memo)
 
     def search(self, target_thrust_n, current_gait, w_t, w_k, w_e=0.0,
                rng: np.random.Generator | None = None) -> SearchResult:

@@ -73,6 +73,8 @@ try:  # the optional compiled terms (controllers/inverse/_pattern.c)
 except ImportError:
     _objective_kernel = None
 _KERNEL_ROWS: Final = 256  # rows per terms() call the compiled path takes (more: numpy)
+# the positive-half bounds the direct kernel call takes a gait within (else mean_thrust_n)
+_KERNEL_BOUNDS: Final = np.ascontiguousarray(np.concatenate([gait_mod.LOWER, gait_mod.UPPER]), dtype=float)
 MEMO_SIZE: Final = 4096  # gaits a searcher's thrust memo keeps (Objective, memo)
 _KEY_DECIMALS: Final = 9  # rounding of normalised coordinates for the evaluation cache
 
@@ -236,11 +238,8 @@ class Objective:
         self.n_evals = 0
         self.n_calls = 0
         self.memo = memo if self.w_e == 0.0 else None  # power is not memoised
-        # with a memo (a batch-invariant model) the searchers' projected points skip the
-        # model's validation (same values): what every call would otherwise pay again
-        fast = getattr(forward_model, "unchecked_positive_mean_thrust_n", None) if self.memo is not None else None
-        self._thrust_fn = fast if callable(fast) else forward_model.mean_thrust_n
-        # and the compiled paths call the fused kernel themselves (_pattern.c, direct_thrust)
+        # with a memo the compiled paths call the fused kernel themselves (_pattern.c,
+        # direct_thrust; a gait outside the bounds goes to mean_thrust_n, which raises)
         self.kernel_spec = getattr(forward_model, "kernel_spec", None) if self.memo is not None else None
         self._kbuf = None  # the compiled terms' gait and thrust buffers, made at first use
 
@@ -321,7 +320,7 @@ class Objective:
         miss = [i for i, v in enumerate(vals) if v is None]
         if miss:
             sub = gaits if len(miss) == len(keys) else gaits[miss]
-            out = np.asarray(self._thrust_fn(sub), dtype=float).reshape(-1)
+            out = np.asarray(self.model.mean_thrust_n(sub), dtype=float).reshape(-1)
             self.n_calls += 1
             self._check_thrust(sub, out)
             for i, t in zip(miss, out.tolist()):
@@ -422,14 +421,24 @@ class Objective:
     def direct_args(self, gbuf: np.ndarray, tbuf: np.ndarray) -> tuple:
         """The compiled paths' optional arguments for the direct kernel call: ``(spec, memo,
         err, trim, MEMO_SIZE)``, or ``()`` without it. ``err(n)`` raises the error
-        :meth:`model_thrust` raises for the non-finite thrusts ``tbuf[:n]`` of ``gbuf[:n]``."""
+        :meth:`model_thrust` raises for non-finite thrusts ``tbuf[:n]`` of ``gbuf[:n]`` (when
+        the kernel ran), or, for a batch with a gait outside the bounds (which the kernel
+        does not take), makes the model's own checked call on it into ``tbuf[:n]``."""
         if self.kernel_spec is None or self.memo is None:
             return ()
 
-        def err(k: int) -> None:
-            self._check_thrust(gbuf[:k].copy(), tbuf[:k].copy())
+        def err(k: int, kernel_ran: int) -> None:
+            gaits = gbuf[:k].copy()
+            if kernel_ran:  # the kernel's thrusts tbuf[:k] are not finite: the model's error
+                self._check_thrust(gaits, tbuf[:k].copy())
+                return
+            # a gait the kernel does not take (outside the bounds, non-finite): the model's
+            # own checked call on the batch, as model_thrust makes it (it raises, or answers)
+            out = np.asarray(self.model.mean_thrust_n(gaits), dtype=float).reshape(-1)
+            self._check_thrust(gaits, out)
+            tbuf[:k] = out
 
-        return (self.kernel_spec, self.memo, err, lambda: trim_memo(self.memo), MEMO_SIZE)
+        return (self.kernel_spec, self.memo, err, lambda: trim_memo(self.memo), MEMO_SIZE, _KERNEL_BOUNDS)
 
     def _terms_python(self, z: np.ndarray):
         """(loss, thrust_n, thrust_loss_n, kinematic_loss, efficiency_loss) of rows ``z``."""

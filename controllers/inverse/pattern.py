@@ -210,7 +210,7 @@ class PatternSearcher(Searcher):
         ct = np.array([v[0] for v in cache.values()], dtype=float)
         x0, x1, x2, x3, n_iter, obj.n_evals, obj.n_calls, keys, thr = _pattern.run(
             np.ascontiguousarray(obj.z_start, dtype=float), np.ascontiguousarray(obj.z_current, dtype=float),
-            _KERNEL_DOMAIN, obj.target_n, obj.w_t, obj.w_k, obj.max_evals, obj.n_evals, obj.n_calls,
+            _KERNEL_DOMAIN, obj.target_n, obj.w_t, obj.w_k, min(obj.max_evals, 2**62), obj.n_evals, obj.n_calls,
             self.mesh, self.precision, self.mesh_divider, self.line_batch,
             int(self.search_upon_failure), int(self.speculative_poll), cz, ct, thrust, gbuf, tbuf,
             *obj.direct_args(gbuf, tbuf))

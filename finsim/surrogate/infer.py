@@ -372,27 +372,27 @@ class LSTMForwardModel(_FastFold, SymmetricForwardModel):
         """True when ``mean_thrust_n`` gives a gait the same bits in any batch (the fused
         kernel's path: each gait's arithmetic is its own, in every block size;
         ``tests/test_surrogate_fused.py``). The searchers then memoise thrusts across
-        searches (:class:`finsim.controllers.inverse.loss.Objective`, ``memo``)."""
-        return self._fused is not None and self.backend in ("auto", "fused")
+        searches (:class:`finsim.controllers.inverse.loss.Objective`, ``memo``). False for
+        a subclass that changes the mean path (``mean_thrust_n``, ``_positive_mean_thrust_n``
+        or ``_run``): its values are its own, which nothing here can vouch for."""
+        return self._fused is not None and self.backend in ("auto", "fused") and self._own_mean_path()
+
+    def _own_mean_path(self) -> bool:
+        cls = type(self)
+        return (cls.mean_thrust_n is SymmetricForwardModel.mean_thrust_n
+                and cls._positive_mean_thrust_n is LSTMForwardModel._positive_mean_thrust_n
+                and cls._run is LSTMForwardModel._run and cls._fold is _FastFold._fold)
 
     @property
     def kernel_spec(self):
         """The fused kernel for a direct call from the compiled searchers
-        (:meth:`finsim.surrogate.fused.FusedMeanLSTM.c_spec`), or None off its path."""
-        if self._fused is None or self.backend not in ("auto", "fused"):
+        (:meth:`finsim.surrogate.fused.FusedMeanLSTM.c_spec`), or None off its path (and
+        for a subclass that changes the mean path, see :attr:`batch_invariant`)."""
+        if not self.batch_invariant:
             return None
         if self._kernel_spec is None:
             self._kernel_spec = self._fused.c_spec()
         return self._kernel_spec
-
-    def unchecked_positive_mean_thrust_n(self, gaits: np.ndarray) -> np.ndarray:
-        """``mean_thrust_n`` of positive-half gaits ``(n, 4)`` float64 that are already in
-        the domain (a searcher's projected points), without the validation and folding:
-        the same values (the fold's sign is 1), ~10 us less per call. Garbage in, garbage
-        out: for callers that construct their gaits inside the domain only."""
-        if self._fused is not None and self.backend in ("auto", "fused"):
-            return self._fused.mean_thrust_n(gaits)
-        return np.asarray(self._run(np.array(gaits, dtype=float), mean_only=True), dtype=float)
 
     # -- backends ---------------------------------------------------------------
     def _new_session(self, model_bytes: bytes):
