@@ -198,10 +198,24 @@ def test_a_searcher_option_error_leaves_no_header_only_csv(tmp_path, capsys):
     from finsim.cli import main
 
     cfg = tmp_path / "bad.toml"
-    cfg.write_text("[searcher_options.gps]\nkernel = 1\n")
+    cfg.write_text("[searcher_options.gps]\nprecision = 5\n")  # > mesh: the searcher refuses it
     out = tmp_path / "run"
     code = main(["closed-loop", "--config", str(cfg), "--searchers", "gps", "--weights", "0.95",
                  "--targets", "1", "--cycles-per-target", "2", "--workers", "1", "--out", str(out)])
     assert code == 2
-    assert "kernel = 1.0" in capsys.readouterr().err
+    assert "precision = 5.0" in capsys.readouterr().err
     assert not list(out.glob("*.csv"))
+
+
+def test_boolean_searcher_options_take_true_or_false_in_the_config():
+    from finsim.controllers.inverse import boolean_options
+    from finsim.experiment.config import ClosedLoopConfig
+
+    assert {"speculative_poll", "kernel"} <= boolean_options("gps")
+    cfg = ClosedLoopConfig(searcher_options=(("gps", "speculative_poll", True), ("gps", "kernel", False),
+                                             ("gps", "mesh", 2)))
+    assert cfg.options_for("gps") == {"speculative_poll": True, "kernel": False, "mesh": 2.0}
+    with pytest.raises(ValueError, match=r"gps.speculative_poll = 1: must be true or false"):
+        ClosedLoopConfig(searcher_options=(("gps", "speculative_poll", 1),))
+    with pytest.raises(ValueError, match="must be a finite number"):
+        ClosedLoopConfig(searcher_options=(("gps", "mesh", True),))

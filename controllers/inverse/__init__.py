@@ -69,6 +69,24 @@ def option_names(name: str) -> set[str]:
     return allowed - {"self", "forward_model", "common", "method", "args", "kwargs"}
 
 
+def boolean_options(name: str) -> set[str]:
+    """The options of ``make_searcher(name, ...)`` that take True / False (their annotation
+    says ``bool``), e.g. ``speculative_poll`` and ``kernel`` of the pattern searches.
+
+    Raises:
+      ValueError: unknown name.
+    """
+    option_names(name)  # raises for an unknown name
+    cls, _ = _CLASSES[name]
+    out = set()
+    for c in cls.__mro__:
+        if "__init__" in vars(c):
+            for key, par in inspect.signature(c.__init__).parameters.items():
+                if "bool" in str(par.annotation):
+                    out.add(key)
+    return out
+
+
 # name -> (class, the keyword arguments the name fixes)
 _CLASSES = {"mc": (MonteCarloSearcher, {}), "hjps": (PatternSearcher, {}),
             "gps": (GeneralizedPatternSearcher, {}), "map": (ThrustMapSearcher, {}),
@@ -77,6 +95,6 @@ _CLASSES = {"mc": (MonteCarloSearcher, {}), "hjps": (PatternSearcher, {}),
             "pymoo-ps": (PymooPatternSearcher, {})}
 
 
-__all__ = ["make_searcher", "option_names", "ForwardModelError", "SearchResult", "Objective", "Searcher",
+__all__ = ["make_searcher", "option_names", "boolean_options", "ForwardModelError", "SearchResult", "Objective", "Searcher",
            "SEARCHERS",
            "PAPER_SEARCHERS", "OWN_SEARCHERS", "PEER_SEARCHERS", "MAX_TARGET_N"]

@@ -15,7 +15,7 @@ from typing import Any, Final
 import numpy as np
 
 from finsim.controllers.estimation import KalmanConfig
-from finsim.controllers.inverse import MAX_TARGET_N, SEARCHERS, option_names
+from finsim.controllers.inverse import MAX_TARGET_N, SEARCHERS, boolean_options, option_names
 from finsim.controllers.inverse.loss import check_reversal
 from finsim.controllers.inverse.starts import check_start
 from finsim.controllers.pid import PIDConfig
@@ -68,8 +68,10 @@ class ClosedLoopConfig:
     initial_gait: tuple[float, float, float, float] = (15.0, 15.0, 1.25, 0.0)  # start gait
     vehicle: SurgeParameters = SurgeParameters()  # point-mass plant only
     # Searcher options, ((searcher, option, value), ...), e.g. (("mc", "radius_steps_per_n",
-    # 30.0),); TOML: [searcher_options.mc] radius_steps_per_n = 30.0. Default: none.
-    searcher_options: tuple[tuple[str, str, float], ...] = ()
+    # 30.0),); TOML: [searcher_options.mc] radius_steps_per_n = 30.0. Numbers, or true /
+    # false for the options that take a bool ([searcher_options.gps] speculative_poll =
+    # true). Default: none.
+    searcher_options: tuple[tuple[str, str, float | bool], ...] = ()
     # How the searchers price a change of thrust sign: "motor" (the pitch flip costs
     # 2 |p| / s_p) or "free-turn" (the paper's symmetry read literally); docs/inverse.md.
     reversal_pricing: str = "motor"
@@ -194,6 +196,12 @@ class ClosedLoopConfig:
             if key in _STR_OPTION_KEYS:  # string options have config fields of their own
                 raise ValueError(f"ClosedLoopConfig.searcher_options: {name}.{key} = {value!r}: "
                                  f"set {_STR_OPTION_KEYS[key]} instead (for every searcher that has it)")
+            if key in boolean_options(name):  # True / False (TOML true / false)
+                if not isinstance(value, bool):
+                    raise ValueError(f"ClosedLoopConfig.searcher_options: {name}.{key} = {value!r}: "
+                                     "must be true or false")
+                opts.append((str(name), str(key), value))
+                continue
             if not (is_number(value) and math.isfinite(value)):
                 raise ValueError(f"ClosedLoopConfig.searcher_options: {name}.{key} = {value!r}: "
                                  "must be a finite number")
@@ -209,7 +217,7 @@ class ClosedLoopConfig:
                              "a tuple of (searcher, option, value) triples")
         return tuple(self.searcher_options)
 
-    def options_for(self, searcher: str) -> dict[str, float]:
+    def options_for(self, searcher: str) -> dict[str, float | bool | str]:
         """The keyword options of ``searcher`` (``make_searcher(searcher, model, **options)``)."""
         opts: dict = {k: v for name, k, v in self.searcher_options if name == searcher}
         if self.reversal_pricing != "motor":
