@@ -47,7 +47,9 @@ typedef struct {
 
 /* The fused LSTM kernel called directly (finsim/surrogate/_fused_lstm.c exports this table
  * in its capsule "_C_API"), with the searcher's thrust memo: Objective.model_thrust's
- * statements without a Python call per batch. */
+ * statements without a Python call per batch. The table's layout is _fused_lstm.c's
+ * fused_api_t, written again here (no header shared across the two packages' source
+ * folders: an sdist would not carry it); its version field (1) is checked at use. */
 typedef struct {
   int version;
   void (*lstm_mean)(int, int, int, const float *, const float *, const float *, const float *, const float *,

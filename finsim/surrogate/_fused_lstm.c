@@ -379,7 +379,8 @@ done:
 }
 
 /* The two kernels for other C extensions (controllers/inverse/_pattern.c calls them
- * directly, without a Python call per batch): a capsule "_C_API" holding this table. */
+ * directly, without a Python call per batch): a capsule "_C_API" holding this table.
+ * _pattern.c declares the same layout; change both and the version together. */
 typedef struct {
   int version;
   void (*lstm_mean)(int, int, int, const float *, const float *, const float *, const float *, const float *,
