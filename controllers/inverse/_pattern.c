@@ -39,6 +39,7 @@
 
 #define IMPROVE 1e-12
 #define MAX_LINE 64
+#define MAX_BATCH 96 /* gaits one evaluation hands the model (the loop needs <= 75) */
 
 typedef struct {
   double k[4]; /* cache key (rounded normalised coordinates) */
@@ -69,24 +70,45 @@ typedef struct {
   PyObject *memo, *err, *trim; /* borrowed: the memo dict, err(n, kernel_ran), trim() */
   Py_ssize_t memo_size;
   double lo[4], hi[4]; /* the gaits the kernel takes (else err(n, 0): the model's checked call) */
-  float *work;
-  double *stroke, *pitch;
 } direct_t;
 
 static void direct_release(direct_t *d) {
   for (int i = 0; i < d->n_views; i++) PyBuffer_Release(&d->views[i]);
   d->n_views = 0;
-  free(d->work);
-  free(d->stroke);
-  free(d->pitch);
-  d->work = NULL;
-  d->stroke = d->pitch = NULL;
+}
+
+/* The kernel's scratch (work floats, stroke and pitch histories), kept between calls and
+ * grown to the largest batch seen: a fresh one per call (~0.5 MB for 96 gaits) came from
+ * mmap and paid its page faults every time. Used with the GIL held (no other thread). */
+static float *scratch_work;
+static double *scratch_hist;
+static size_t scratch_work_n, scratch_hist_n;
+
+static int scratch_for(const direct_t *d, Py_ssize_t n, float **work, double **stroke, double **pitch) {
+  const size_t HP = (size_t)(d->K + 15) / 16 * 16;
+  const size_t nw = (2 * (size_t)d->GP + 4 * HP) * (size_t)n + 16, nh = 2 * 50 * (size_t)n;
+  if (nw > scratch_work_n) {
+    float *p = (float *)realloc(scratch_work, sizeof(float) * nw);
+    if (!p) return 0;
+    scratch_work = p;
+    scratch_work_n = nw;
+  }
+  if (nh > scratch_hist_n) {
+    double *p = (double *)realloc(scratch_hist, sizeof(double) * nh);
+    if (!p) return 0;
+    scratch_hist = p;
+    scratch_hist_n = nh;
+  }
+  *work = scratch_work;
+  *stroke = scratch_hist;
+  *pitch = scratch_hist + 50 * (size_t)n;
+  return 1;
 }
 
 /* spec = (capsule, K, GP, w_hh, w_angles, w_static, bias, w_head, b_head, stroke_table, pitch_table,
  *         na, nf, nph, amp0, f0, step_a, step_f); 1 on success, 0 with an exception set */
 static int direct_init(direct_t *d, PyObject *spec, PyObject *memo, PyObject *err, PyObject *trim,
-                       Py_ssize_t memo_size, PyObject *bounds, Py_ssize_t cap) {
+                       Py_ssize_t memo_size, PyObject *bounds) {
   PyObject *capsule, *o[N_VIEWS];
   memset(d, 0, sizeof *d);
   if (!PyArg_ParseTuple(spec, "OiiOOOOOfOOiiidddd", &capsule, &d->K, &d->GP, &o[0], &o[1], &o[2], &o[3], &o[4],
@@ -130,15 +152,6 @@ static int direct_init(direct_t *d, PyObject *spec, PyObject *memo, PyObject *er
       return 0;
     }
   }
-  const Py_ssize_t HP = (d->K + 15) / 16 * 16;
-  d->work = (float *)malloc(sizeof(float) * (size_t)((2 * d->GP + 4 * HP) * cap + 16));
-  d->stroke = (double *)malloc(sizeof(double) * 50 * (size_t)cap);
-  d->pitch = (double *)malloc(sizeof(double) * 50 * (size_t)cap);
-  if (!d->work || !d->stroke || !d->pitch) {
-    direct_release(d);
-    PyErr_NoMemory();
-    return 0;
-  }
   d->memo = memo;
   d->err = err;
   d->trim = trim;
@@ -150,10 +163,10 @@ static int direct_init(direct_t *d, PyObject *spec, PyObject *memo, PyObject *er
  * packed into gbuf and run through the kernel into tbuf (then memoised, in order). Returns the
  * forward calls made (0 or 1), or -1 with an exception set. */
 static int direct_thrust(direct_t *d, const double *g, Py_ssize_t n, double *t, double *gbuf, double *tbuf) {
-  PyObject *keys[96];
-  Py_ssize_t miss[96], n_miss = 0;
+  PyObject *keys[MAX_BATCH];
+  Py_ssize_t miss[MAX_BATCH], n_miss = 0;
   int made = -1;
-  if (n > 96) {
+  if (n > MAX_BATCH) {
     PyErr_SetString(PyExc_ValueError, "pattern kernel: batch too large");
     return -1;
   }
@@ -193,11 +206,17 @@ static int direct_thrust(direct_t *d, const double *g, Py_ssize_t n, double *t, 
   }
   {
     const double *s50 = (const double *)d->views[5].buf, *prow = (const double *)d->views[6].buf;
+    float *work;
+    double *stroke, *pitch;
+    if (!scratch_for(d, n_miss, &work, &stroke, &pitch)) {
+      PyErr_NoMemory();
+      goto out;
+    }
     d->api->motor_angles((int)n_miss, gbuf, s50, prow, d->na, d->nf, d->nph, d->amp0, d->f0, d->step_a, d->step_f,
-                         d->stroke, d->pitch);
+                         stroke, pitch);
     d->api->lstm_mean((int)n_miss, d->K, d->GP, (const float *)d->views[0].buf, (const float *)d->views[1].buf,
                       (const float *)d->views[2].buf, (const float *)d->views[3].buf,
-                      (const float *)d->views[4].buf, d->bhead, gbuf, d->stroke, d->pitch, d->work, tbuf);
+                      (const float *)d->views[4].buf, d->bhead, gbuf, stroke, pitch, work, tbuf);
   }
   for (Py_ssize_t j = 0; j < n_miss; j++) {
     if (!isfinite(tbuf[j])) { /* Objective._check_thrust's error, raised in Python */
@@ -237,7 +256,6 @@ typedef struct {
   PyObject *fn;
   double *gbuf, *tbuf;
   Py_ssize_t cap_batch;
-  double line_batch_d;
   int line_batch;
   direct_t *direct; /* or NULL: the callback fn */
 } ctx_t;
@@ -321,9 +339,9 @@ static inline int exhausted(const ctx_t *c) { return c->n_evals >= c->max_evals;
 /* Objective.evaluate on k projected points (rows of z): one forward call for the new keys
  * (first occurrence of each, in order), then the losses from the cache. */
 static int evaluate(ctx_t *c, const double *z, int k, double *f) {
-  double keys[4 * 96];
-  int new_idx[96];
-  if (k > 96) {
+  double keys[4 * MAX_BATCH];
+  int new_idx[MAX_BATCH];
+  if (k > MAX_BATCH) {
     PyErr_SetString(PyExc_ValueError, "pattern kernel: batch too large");
     return -1;
   }
@@ -346,7 +364,7 @@ static int evaluate(ctx_t *c, const double *z, int k, double *f) {
       PyErr_SetString(PyExc_ValueError, "pattern kernel: batch buffer too small");
       return -1;
     }
-    double sign[96], pos[4 * 96], tv[96];
+    double sign[MAX_BATCH], pos[4 * MAX_BATCH], tv[MAX_BATCH];
     for (int j = 0; j < n_new; j++) {
       const double *zi = z + 4 * new_idx[j];
       double *g = pos + 4 * j;
@@ -383,8 +401,8 @@ static int evaluate(ctx_t *c, const double *z, int k, double *f) {
 
 /* PatternSearcher._evaluate_if_can_improve: inf where the kinematic floor rules a point out */
 static int evaluate_if_can_improve(ctx_t *c, const double *z, int k, double fx, double *f) {
-  int ok[96], n_ok = 0;
-  double sub[4 * 96], fs[96];
+  int ok[MAX_BATCH], n_ok = 0;
+  double sub[4 * MAX_BATCH], fs[MAX_BATCH];
   for (int i = 0; i < k; i++) {
     ok[i] = can_improve(c, z + 4 * i, fx);
     n_ok += ok[i];
@@ -424,7 +442,6 @@ static int walk(ctx_t *c, double *x, double *fx, const double *d) {
         first_out = i;
       }
     }
-    int n_all = n;
     if (!all_ok) {
       n = first_out;
       if (!n) break;
@@ -465,7 +482,6 @@ static int walk(ctx_t *c, double *x, double *fx, const double *d) {
         break;
       }
     }
-    (void)n_all;
     if (advanced < n || n < c->line_batch || !all_ok) break;
   }
   return 0;
@@ -589,7 +605,7 @@ static PyObject *run(PyObject *self, PyObject *args) {
   memset(&c, 0, sizeof c);
   memset(&direct, 0, sizeof direct);
   if (spec != Py_None) {
-    if (!direct_init(&direct, spec, memo, err, trim, memo_size, bounds, 96)) goto done;
+    if (!direct_init(&direct, spec, memo, err, trim, memo_size, bounds)) goto done;
     c.direct = &direct;
   }
   Py_ssize_t n0 = ctb.len / (Py_ssize_t)sizeof(double);
@@ -620,7 +636,7 @@ static PyObject *run(PyObject *self, PyObject *args) {
     c.gbuf = (double *)gb.buf;
     c.tbuf = (double *)tb.buf;
     c.cap_batch = tb.len / (Py_ssize_t)sizeof(double);
-    if (c.cap_batch > 96) c.cap_batch = 96;
+    if (c.cap_batch > MAX_BATCH) c.cap_batch = MAX_BATCH;
     c.line_batch = line_batch;
     const double *cz = (const double *)czb.buf, *ct = (const double *)ctb.buf;
     for (Py_ssize_t i = 0; i < n0; i++)
@@ -734,8 +750,8 @@ static PyObject *terms(PyObject *self, PyObject *args) {
     double *sign = (double *)malloc(sizeof(double) * (size_t)(k ? k : 1));
     pos = (double *)malloc(sizeof(double) * 4 * (size_t)(k ? k : 1));
     tv = (double *)malloc(sizeof(double) * (size_t)(k ? k : 1));
-    if (spec != Py_None && k <= 96) {
-      if (!direct_init(&direct, spec, memo, err, trim, memo_size, bounds, 96)) {
+    if (spec != Py_None && k <= MAX_BATCH) {
+      if (!direct_init(&direct, spec, memo, err, trim, memo_size, bounds)) {
         free(new_idx);
         free(sign);
         goto done;

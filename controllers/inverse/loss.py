@@ -241,7 +241,7 @@ class Objective:
         # with a memo the compiled paths call the fused kernel themselves (_pattern.c,
         # direct_thrust; a gait outside the bounds goes to mean_thrust_n, which raises)
         self.kernel_spec = getattr(forward_model, "kernel_spec", None) if self.memo is not None else None
-        self._kbuf = None  # the compiled terms' gait and thrust buffers, made at first use
+        self._kio = None  # the compiled paths' buffers and callbacks (kernel_io), made at first use
 
     @property
     def exhausted(self) -> bool:
@@ -403,27 +403,39 @@ class Objective:
         """:meth:`_terms_python` for ``w_e = 0`` by ``_pattern.terms`` (the same statements in C)."""
         z = np.ascontiguousarray(z, dtype=float)
         n = z.shape[0]
-        if self._kbuf is None:
-            self._kbuf = (np.empty((_KERNEL_ROWS, 4)), np.empty(_KERNEL_ROWS))
-        gbuf, tbuf = self._kbuf
-
-        def fill(k: int) -> None:  # _fill's model call: memo, forward call, checks
-            tbuf[:k] = self.model_thrust(gbuf[:k].copy())
-
+        gbuf, tbuf, fill, direct = self.kernel_io()
         loss, thrust, lt, lk = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
         n_new, n_calls = _objective_kernel.terms(
             z, self._cache, np.ascontiguousarray(self.z_current), _STEPS, self.target_n, self.w_t, self.w_k,
-            fill, gbuf, tbuf, loss, thrust, lt, lk, *self.direct_args(gbuf, tbuf))
+            fill, gbuf, tbuf, loss, thrust, lt, lk, *direct)
         self.n_evals += n_new
-        self.n_calls += n_calls
+        self.n_calls += n_calls  # the direct kernel's calls (fill counts its own in n_calls)
         return (loss, thrust, lt, lk, np.zeros(n))
 
-    def direct_args(self, gbuf: np.ndarray, tbuf: np.ndarray) -> tuple:
+    def kernel_io(self) -> tuple:
+        """What the compiled paths (``_pattern.run`` and ``terms``) share, made once per
+        Objective: ``(gbuf (256, 4), tbuf (256,), fill, direct)``. ``fill(k)`` is
+        :meth:`_fill`'s model call on the positive-half gaits ``gbuf[:k]`` (memo, forward
+        call, checks) into ``tbuf[:k]``, returning the forward calls it made; ``direct`` the
+        optional arguments of the direct kernel call (:meth:`_direct_args`)."""
+        if self._kio is None:
+            gbuf, tbuf = np.empty((_KERNEL_ROWS, 4)), np.empty(_KERNEL_ROWS)
+
+            def fill(k: int) -> int:
+                n0 = self.n_calls
+                tbuf[:k] = self.model_thrust(gbuf[:k].copy())
+                return self.n_calls - n0
+
+            self._kio = (gbuf, tbuf, fill, self._direct_args(gbuf, tbuf))
+        return self._kio
+
+    def _direct_args(self, gbuf: np.ndarray, tbuf: np.ndarray) -> tuple:
         """The compiled paths' optional arguments for the direct kernel call: ``(spec, memo,
-        err, trim, MEMO_SIZE)``, or ``()`` without it. ``err(n)`` raises the error
-        :meth:`model_thrust` raises for non-finite thrusts ``tbuf[:n]`` of ``gbuf[:n]`` (when
-        the kernel ran), or, for a batch with a gait outside the bounds (which the kernel
-        does not take), makes the model's own checked call on it into ``tbuf[:n]``."""
+        err, trim, MEMO_SIZE, bounds)``, or ``()`` without it. ``err(n, kernel_ran)`` raises
+        the error :meth:`model_thrust` raises for non-finite thrusts ``tbuf[:n]`` of
+        ``gbuf[:n]`` (when the kernel ran), or, for a batch with a gait outside the bounds
+        (which the kernel does not take), makes the model's own checked call on it into
+        ``tbuf[:n]``."""
         if self.kernel_spec is None or self.memo is None:
             return ()
 

@@ -70,7 +70,6 @@ _KERNEL_DOMAIN = np.ascontiguousarray(np.concatenate([
     np.asarray(gait_mod.STEP_SIZES, dtype=float), gait_mod.MOTOR_LOWER, gait_mod.MOTOR_UPPER,
     np.asarray(gait_mod.STROKE_LINE_DEG + gait_mod.PITCH_LINE_DEG, dtype=float)]))
 _KERNEL_MAX_LINE = 64  # the compiled walk's buffer (line_batch beyond it: the Python path)
-_KERNEL_BATCH = 96  # gaits per forward call the compiled loop can hand over (it needs <= 75)
 
 
 def _same(a: np.ndarray, b: np.ndarray) -> bool:
@@ -197,14 +196,7 @@ class PatternSearcher(Searcher):
     def _run_kernel(self, obj: Objective):
         """:meth:`_run_python` by the compiled loop; the Objective's cache and counts are
         left as the Python path leaves them."""
-        gbuf = np.empty((_KERNEL_BATCH, 4))
-        tbuf = np.empty(_KERNEL_BATCH)
-
-        def thrust(k: int) -> int:  # Objective._fill's model call (memo, checks); calls made
-            n_calls = obj.n_calls
-            tbuf[:k] = obj.model_thrust(gbuf[:k].copy())
-            return obj.n_calls - n_calls
-
+        gbuf, tbuf, fill, direct = obj.kernel_io()
         cache = obj._cache
         cz = np.array(list(cache.keys()), dtype=float).reshape(-1, 4)
         ct = np.array([v[0] for v in cache.values()], dtype=float)
@@ -212,8 +204,7 @@ class PatternSearcher(Searcher):
             np.ascontiguousarray(obj.z_start, dtype=float), np.ascontiguousarray(obj.z_current, dtype=float),
             _KERNEL_DOMAIN, obj.target_n, obj.w_t, obj.w_k, min(obj.max_evals, 2**62), obj.n_evals, obj.n_calls,
             self.mesh, self.precision, self.mesh_divider, self.line_batch,
-            int(self.search_upon_failure), int(self.speculative_poll), cz, ct, thrust, gbuf, tbuf,
-            *obj.direct_args(gbuf, tbuf))
+            int(self.search_upon_failure), int(self.speculative_poll), cz, ct, fill, gbuf, tbuf, *direct)
         nan = float("nan")
         keys = np.frombuffer(keys).reshape(-1, 4).tolist()
         obj._cache = {tuple(k): (t, nan) for k, t in zip(keys, np.frombuffer(thr).tolist())}
