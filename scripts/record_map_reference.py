@@ -11,6 +11,11 @@ Stored per request: the target (N), the current gait ``(4,)``, ``w_t``, and the 
 gait ``(4,)``, thrust (N), loss, ``L_t`` (N), ``L_k``, start loss, evaluated gaits and
 forward calls. ``tests/test_inverse_map_parity.py`` replays the requests and compares.
 Run it with the code whose answers are the reference (e.g. before a speed-up).
+
+``--replay`` keeps the requests of an existing file (its targets, current gaits and
+weights) and records the current code's answers to them: for a deliberate change of the
+answers (the tie rule of the warm starts, issue 13: 8 of the 1200 answers changed), so
+that the requests the other 1192 answers belong to stay the same.
 """
 
 from __future__ import annotations
@@ -46,10 +51,21 @@ def main(argv=None) -> int:
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="tests/data/map_reference.npz")
+    ap.add_argument("--replay", action="store_true",
+                    help="keep the requests already in --out, record the answers to them")
     args = ap.parse_args(argv)
     one_torch_thread()
     s = make_searcher("map", resolve_forward_model("lstm", "--model"))
-    rows = list(requests(s))
+    if args.replay:
+        s.memo = None  # as the original recording: no thrust memo (its n_calls are without it)
+        try:
+            with np.load(args.out) as old:
+                reqs = list(zip(old["target_n"].tolist(), old["current"], old["w_t"].tolist()))
+        except (OSError, KeyError, ValueError) as exc:
+            raise SystemExit(f"--replay: cannot read the requests of {args.out}: {exc}")
+        rows = [(t, c.copy(), w, s.search(t, c, w, 1 - w)) for t, c, w in reqs]
+    else:
+        rows = list(requests(s))
     np.savez_compressed(
         args.out,
         target_n=np.array([r[0] for r in rows]), current=np.array([r[1] for r in rows]),

@@ -132,14 +132,38 @@ def test_objective_answers_a_row_as_a_fresh_objective_would():
     assert obj.n_evals == len(z) and obj.n_calls == calls + 1
 
 
+def _starts_by_the_rule(s, lt, lk, approx):
+    """The warm starts by their definition, by brute force: the map points in ascending
+    (loss, map index) order (a full lexicographic sort), the greedy choice at least two map
+    spacings apart, then the nearest thrust-matching points in ascending (L_k, map index)."""
+    m = len(approx)
+    order = np.lexsort((np.arange(m), approx))[:64]
+    chosen = []
+    for i in order.tolist():
+        if len(chosen) >= s.n_starts:
+            break
+        d = s.map.z[chosen] - s.map.z[i]
+        if not chosen or np.all(((d[:, 0] ** 2 + d[:, 1] ** 2) + d[:, 2] ** 2) + d[:, 3] ** 2
+                                >= (2.0 * s.map_spacing_steps) ** 2):
+            chosen.append(i)
+    if s.n_nearest:
+        near = np.flatnonzero(lt <= s.thrust_tol_n)
+        for i in near[np.lexsort((near, lk[near]))][: s.n_nearest].tolist():
+            if i not in chosen:
+                chosen.append(i)
+    return chosen
+
+
 @pytest.mark.parametrize("opts", [{}, {"n_starts": 5, "n_nearest": 3, "thrust_tol_n": 0.1},
-                                  {"n_starts": 1, "n_nearest": 0}, {"n_starts": 0, "n_nearest": 2}])
+                                  {"n_starts": 1, "n_nearest": 0}, {"n_starts": 0, "n_nearest": 2},
+                                  {"n_starts": 2, "n_nearest": 300, "thrust_tol_n": 0.1}])
 def test_warm_start_kernel_chooses_what_the_numpy_passes_choose(opts, monkeypatch):
-    """The pruned kernel and the numpy passes: the same starts, in the same order, on
-    requests from random current gaits (ties in L_k between grid points included), for all
-    three weights and other start counts; the kernel's tie branches (the numpy path for a
-    ranked-loss tie the greedy choice looked at, numpy's argpartition for tied nearest L_k)
-    are exercised as well as its own choices."""
+    """The pruned kernel and the numpy passes: the same starts, in the same order, and the
+    starts of the tie rule's definition (:func:`_starts_by_the_rule`), on requests from
+    random current gaits and from map points (many exact ties in the ranked losses and in
+    L_k), for all three weights and other start counts, with the kernel's own nearest
+    choice and its hand-over of the whole run (``near_full``: more nearest points asked
+    than it ranks)."""
     if not _kernel_built():
         pytest.skip("the warm-start kernel finsim.controllers.inverse._map_starts is not built")
     from finsim.controllers.inverse import make_searcher, thrust_map
@@ -147,12 +171,12 @@ def test_warm_start_kernel_chooses_what_the_numpy_passes_choose(opts, monkeypatc
 
     s = make_searcher("map", resolve_forward_model("lstm", "--model"), **opts)
     assert s.kernel
-    seen = []  # (tie, near_full) of each kernel call
+    seen = []  # near_full of each kernel call
     choose = thrust_map._map_starts.choose
 
     def recording(*args):
         out = choose(*args)
-        seen.append(out[2:])
+        seen.append(out[2])
         return out
 
     monkeypatch.setattr(thrust_map._map_starts, "choose", recording)
@@ -164,7 +188,7 @@ def test_warm_start_kernel_chooses_what_the_numpy_passes_choose(opts, monkeypatc
     from finsim import gait as gait_mod
 
     currents = gait_mod.from_motor(gait_mod.project_motor(currents))
-    n_near = 0
+    n_near = n_tied = 0
     for cur in currents:
         for wt in (0.9, 0.95, 1.0):
             # targets near 0 N too (the zero-thrust level set holds thousands of map points)
@@ -176,14 +200,17 @@ def test_warm_start_kernel_chooses_what_the_numpy_passes_choose(opts, monkeypatc
             z_n, t_n = s._warm_starts_numpy(obj)
             np.testing.assert_array_equal(z_k, z_n)
             np.testing.assert_array_equal(t_k, t_n)
+            lt, lk, approx = (b.copy() for b in s._buffers[:3])  # the numpy pass's L_t, L_k, loss
+            np.testing.assert_array_equal(z_k, s.map.z[_starts_by_the_rule(s, lt, lk, approx)])
+            ranked = np.sort(approx)[: max(s.n_starts, 1) + 1]
+            n_tied += bool(np.any(ranked[1:] == ranked[:-1]))  # a tie where the greedy choice looks
             n_near += len(z_k) > min(s.n_starts, len(z_n))
-    tie, near_full = np.array(seen, dtype=bool).T
-    assert (~tie).sum() > 500  # the kernel's own choice, mostly
-    if s.n_starts > 1:  # (with one start the greedy choice looks at one position: ties are rare)
-        assert tie.any()  # a ranked-loss tie where the greedy choice looked: the numpy path
+    near_full = np.array(seen, dtype=bool)
+    if s.n_starts > 1:
+        assert n_tied > 5  # the tie rule was exercised in the ranked losses
     if s.n_nearest:
         assert n_near > 0  # the nearest thrust-matching start was exercised
-        assert (near_full & ~tie).any() and (~near_full & ~tie).any()  # tied and distinct nearest L_k
+        assert near_full.all() if s.n_nearest > 256 else not near_full.any()
 
 
 def test_kernel_option_without_the_kernel_is_a_named_error(monkeypatch):

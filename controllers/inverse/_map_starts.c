@@ -18,14 +18,13 @@
  * ((d0^2 + d1^2) + d2^2) + d3^2); and the n_nearest points of least L_k among those with
  * L_t <= tol, in ascending L_k.
  *
- * Ties. numpy's argpartition orders (and at the boundary picks) equal values its own way
- * (introselect, SIMD-dispatched), and on the grid points at equal distance from the current
- * gait are common. So a tie among the ranked losses is reported, and the caller takes the
- * numpy path, only where it can change the choice: at a ranked position the greedy choice
- * looked at (and its neighbour); ties further down leave the looked-at prefix the same. For
- * the nearest points: if the n_nearest + 1 smallest L_k are distinct the choice is unique and
- * made here; otherwise the caller gets all points with L_t <= tol in map-index order with
- * their L_k (numpy's flatnonzero order) and applies numpy's own argpartition to them.
+ * Ties: equal values are ordered by the lower map index first, in the ranked losses and in
+ * the nearest L_k (the order ThrustMapSearcher._warm_starts_numpy defines, not numpy's
+ * argpartition order, which differs between CPUs: its AVX-512 selection picks other tied
+ * points than its generic introselect). On the grid, points at equal distance from the
+ * current gait are common, so the rule matters. When n_nearest + 1 exceeds MAX_TOP the
+ * caller gets all points with L_t <= tol in map-index order with their L_k (near_full) and
+ * orders them itself by the same rule.
  *
  * Pruning (the result is that of a pass over all m points, for a fraction of the reads):
  * the ranked losses visit the map in boxes of grid nodes (ThrustMap.blocks) in ascending
@@ -45,14 +44,14 @@
  *
  * choose(T, Z, zsq, orig, mZ, mzsq, bT, bZ, bzsq, borig, bstart, bbox, radius, target,
  *        zc0..zc3, czc, w_t, w_k, n_top, n_starts, min_sep2, tol, n_nearest, out, near_idx, near_lk)
- *   -> (n_out, n_near, tie, near_full)
+ *   -> (n_out, n_near, near_full)
  *   T (m,) ascending, zsq (m,) and Z (m, 4) in the same order, float64 C-contiguous; orig
  *   int64 (m,): each point's map index; mZ, mzsq: Z and zsq in map order; bT, bZ, bzsq,
  *   borig: the same in block order, block b at bstart[b] .. bstart[b + 1] - 1 (int64 (b + 1,)),
  *   bbox (b, 10): its (T min, T max, z min (4), z max (4)); radius: max |z| (steps); out int64
  *   (>= n_starts): map indices; near_idx int64 (m,), near_lk float64 (m,): on return the
  *   n_near nearest map indices in order (near_full false), or all n_near points with
- *   L_t <= tol in map-index order and their L_k (near_full true: tied L_k).
+ *   L_t <= tol in map-index order and their L_k (near_full true: n_nearest too large).
  * Compiled with -fno-math-errno so that sqrt vectorises (no effect on its values).
  */
 #define PY_SSIZE_T_CLEAN
@@ -131,7 +130,7 @@ static PyObject *choose(PyObject *self, PyObject *args) {
     int n_t = 0;
     Py_ssize_t n_near = 0;
     if (n_top > m) n_top = (int)m;
-    int cap = n_top < m ? n_top + 1 : n_top;  /* one more: a tie at the boundary is seen */
+    int cap = n_top;
     for (Py_ssize_t b = 0; b < nb; b++)
       if (bstart[b] < 0 || bstart[b] > bstart[b + 1] || bstart[b + 1] > m) {
         PyErr_SetString(PyExc_ValueError, "choose: bad block starts");
@@ -232,11 +231,9 @@ static PyObject *choose(PyObject *self, PyObject *args) {
     }
     /* 2. The points with L_t <= tol: a contiguous run of the thrust-sorted map around the
      * target's place (fl(|target - T|) is monotone on either side of the target). The caller
-     * wants the n_nearest of them of least L_k, in ascending L_k, as numpy's argpartition
-     * and stable argsort pick them from the run in map-index order: when the n_nearest + 1
-     * smallest L_k (all of them if fewer) are distinct, that choice is the unique one and is
-     * made here (sel: ascending (L_k, map index) pairs, kept while walking); otherwise numpy's
-     * introselect breaks the ties its own way and the caller gets the whole run. */
+     * wants the n_nearest of them of least L_k in ascending (L_k, map index) order: chosen
+     * here (sel: the smallest pairs, kept sorted while walking) unless n_nearest > MAX_TOP,
+     * when the caller gets the whole run. */
     int near_full = 0;
     if (n_nearest > 0) {
       Py_ssize_t lo = 0, hi = m;
@@ -248,23 +245,22 @@ static PyObject *choose(PyObject *self, PyObject *args) {
       while (first > 0 && fabs(target - T[first - 1]) <= tol) first--;
       while (last_j < m && fabs(target - T[last_j]) <= tol) last_j++;
       n_near = last_j - first;
-      int k_sel = n_nearest + 1 <= MAX_TOP ? n_nearest + 1 : 0;
+      int k_sel = n_nearest <= MAX_TOP ? n_nearest : 0;
       double sel_v[MAX_TOP];
       int64_t sel_i[MAX_TOP];
       int n_sel = 0;
       if (k_sel) {
         for (Py_ssize_t j = first; j < last_j; j++) {
           double v = point_lk(Z, zsq, j, c0, c1, c2, c3, czc);
-          if (n_sel == k_sel && !(v < sel_v[n_sel - 1])) continue;  /* an equal value: the same multiset */
+          int64_t iv = orig[j];
+          if (n_sel == k_sel && !pair_gt(sel_v[n_sel - 1], sel_i[n_sel - 1], v, iv)) continue;
           int k = n_sel < k_sel ? n_sel++ : n_sel - 1;
-          while (k > 0 && v < sel_v[k - 1]) {  /* insertion: sel_v ascending */
+          while (k > 0 && pair_gt(sel_v[k - 1], sel_i[k - 1], v, iv)) {  /* insertion: ascending pairs */
             sel_v[k] = sel_v[k - 1]; sel_i[k] = sel_i[k - 1];
             k--;
           }
-          sel_v[k] = v; sel_i[k] = orig[j];
+          sel_v[k] = v; sel_i[k] = iv;
         }
-        for (int k = 1; k < n_sel; k++)
-          if (sel_v[k] == sel_v[k - 1]) near_full = 1;
       } else {
         near_full = 1;
       }
@@ -300,12 +296,11 @@ static PyObject *choose(PyObject *self, PyObject *args) {
       int64_t tj = top_j[a0]; top_j[a0] = top_j[best]; top_j[best] = tj;
     }
     int n_rank = n_t > n_top ? n_top : n_t;
-    int n_out = 0, last = -1;  /* last: the last ranked position the greedy choice looks at */
+    int n_out = 0;
     int64_t out_j[MAX_TOP];
     for (int j = 0; j < n_rank && n_out < n_starts; j++) {
       const double *a = bZ + 4 * top_j[j];
       int ok = 1;
-      last = j;
       for (int c = 0; c < n_out && ok; c++) {
         const double *b = bZ + 4 * out_j[c];
         double d0 = a[0] - b[0], d1 = a[1] - b[1], dd2 = a[2] - b[2], d3 = a[3] - b[3];
@@ -316,14 +311,7 @@ static PyObject *choose(PyObject *self, PyObject *args) {
         out[n_out++] = top_i[j];
       }
     }
-    /* A tie that can change the choice: equal losses at a ranked position the greedy choice
-     * looked at and its neighbour (the boundary one included). numpy's argpartition orders
-     * or picks such points its own way; a tie only among later positions leaves the looked-at
-     * prefix, and so the choice, the same. */
-    int tie = 0;
-    for (int j = 1; j < n_t && j - 1 <= last; j++)
-      if (top_v[j] == top_v[j - 1]) tie = 1;
-    ret = Py_BuildValue("inNN", n_out, n_near, PyBool_FromLong(tie), PyBool_FromLong(near_full));
+    ret = Py_BuildValue("inN", n_out, n_near, PyBool_FromLong(near_full));
   }
 done:
   free(blb);

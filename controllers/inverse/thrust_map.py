@@ -23,7 +23,8 @@ Design:
    gaits are evaluated, in batched calls of at most 4096. The gradient field ``dT/dz`` (N per
    step) is the central difference of the node values (``np.gradient``).
 2. **Warm starts** per request, without a forward call: the map's in-domain points are
-   ranked by the full loss against the current gait and the target; the starts are the
+   ranked by the full loss against the current gait and the target (equal losses: the
+   lower map index first, the same on every CPU); the starts are the
    projected current gait, the ``n_starts`` best map points (at least
    ``2 * map_spacing`` apart, so not one basin) and the ``n_nearest`` points nearest in
    ``L_k`` among those within ``thrust_tol_n`` of the target. A map point's thrust is
@@ -161,8 +162,11 @@ class ThrustMapSearcher(Searcher):
         """Map starts ``(s, 4)`` and their thrust ``(s,)`` (N) for one request.
 
         With the kernel: one visit of the map sorted by thrust (``_map_starts.choose``),
-        the same starts as the numpy passes (:meth:`_warm_starts_numpy`, also taken on a
-        tie among the ranked losses and for ``w_e > 0``). Both write into work arrays kept
+        the same starts as the numpy passes (:meth:`_warm_starts_numpy`, taken for
+        ``w_e > 0``). Equal losses (common on the grid: points at equal distance from the
+        current gait) rank by the lower map index first, in both paths: finsim's rule, so
+        the starts are the same on every CPU (numpy's ``argpartition`` alone picks tied
+        points differently with and without AVX-512). Both write into work arrays kept
         by the searcher (allocated once: a fresh 200 kB temporary per pass cost more than
         the arithmetic), so one searcher object must not search from two threads at once.
         """
@@ -170,24 +174,22 @@ class ThrustMapSearcher(Searcher):
         if self.kernel and not (obj.w_e > 0.0 and mp.power_w is not None):
             zc = obj.z_current
             out, near_idx, near_lk = self._kernel_out
-            n, n_near, tie, near_full = _map_starts.choose(
+            n, n_near, near_full = _map_starts.choose(
                 *self._kernel_map, float(obj.target_n), float(zc[0]), float(zc[1]), float(zc[2]),
                 float(zc[3]), float(zc @ zc), obj.w_t, obj.w_k, _TOP, self.n_starts,
                 (2.0 * self.map_spacing_steps) ** 2, self.thrust_tol_n, self.n_nearest, out, near_idx, near_lk)
-            if not tie:  # (a tie among the ranked losses: numpy's order of it, below)
-                chosen = out[:n].tolist()
-                if self.n_nearest and n_near:
-                    if near_full:  # tied L_k: the numpy path's selection on the same values (its tie order)
-                        lk_near = near_lk[:n_near]
-                        pos = np.argpartition(lk_near, min(self.n_nearest, n_near) - 1)[: self.n_nearest]
-                        nearest = near_idx[:n_near][pos[np.argsort(lk_near[pos], kind="stable")]].tolist()
-                    else:  # the kernel's choice, the only one (distinct L_k)
-                        nearest = near_idx[:n_near].tolist()
-                    for i in nearest:
-                        if i not in chosen:
-                            chosen.append(i)
-                idx = np.asarray(chosen, dtype=int)
-                return mp.z[idx], mp.thrust_n[idx]
+            chosen = out[:n].tolist()
+            if self.n_nearest and n_near:
+                if near_full:  # (more nearest points asked than the kernel ranks) the run, ordered here
+                    lk_near = near_lk[:n_near]
+                    nearest = near_idx[:n_near][np.argsort(lk_near, kind="stable")[: self.n_nearest]].tolist()
+                else:
+                    nearest = near_idx[:n_near].tolist()
+                for i in nearest:
+                    if i not in chosen:
+                        chosen.append(i)
+            idx = np.asarray(chosen, dtype=int)
+            return mp.z[idx], mp.thrust_n[idx]
         return self._warm_starts_numpy(obj)
 
     def _warm_starts_numpy(self, obj: Objective) -> tuple[np.ndarray, np.ndarray]:
@@ -213,9 +215,14 @@ class ThrustMapSearcher(Searcher):
         if obj.w_e > 0.0 and mp.power_w is not None:
             approx = approx + obj.w_e * obj.efficiency_loss(mp.thrust_n, mp.power_w)
         min_sep2 = (2.0 * self.map_spacing_steps) ** 2
-        # the best few dozen by the map's loss, in order (argpartition, not a full sort)
+        # the best few dozen by the map's loss, in ascending (loss, map index) order: an
+        # argpartition for the boundary value, then the points below it and the first equal
+        # ones by index (numpy's selection alone picks and orders tied points differently on
+        # different CPUs: its AVX-512 path unlike its generic one)
         top = min(len(approx), _TOP)
-        cand = np.argpartition(approx, top - 1)[:top]
+        thr = approx[np.argpartition(approx, top - 1)[top - 1]]
+        below = np.flatnonzero(approx < thr)
+        cand = np.concatenate([below, np.flatnonzero(approx == thr)[: top - len(below)]])
         cand = cand[np.argsort(approx[cand], kind="stable")]
         # at least 2 map spacings apart: ((a + b) + c) + d of the squared differences, the
         # order of np.sum over 4 values, in Python floats (a few rows are looked at)
@@ -237,9 +244,8 @@ class ThrustMapSearcher(Searcher):
             np.less_equal(lt, self.thrust_tol_n, out=near_mask)
             near = np.flatnonzero(near_mask)
             if len(near):
-                lk_near = lk[near]
-                order = near[np.argpartition(lk_near, min(self.n_nearest, len(near)) - 1)[: self.n_nearest]]
-                for i in order[np.argsort(lk[order], kind="stable")].tolist():
+                # ascending (L_k, map index): near is in index order and the sort is stable
+                for i in near[np.argsort(lk[near], kind="stable")[: self.n_nearest]].tolist():
                     if i not in chosen:
                         chosen.append(i)
         idx = np.asarray(chosen, dtype=int)
