@@ -77,6 +77,26 @@ static inline v16 vtanh(v16 x) {
 
 static inline v16 half_sigmoid(v16 x_half) { return splat(0.5f) * vtanh(x_half) + splat(0.5f); }
 
+#if defined(__AVX512F__)
+/* 4 floats at p, p + stride, ... of ng (1..4) rows in lanes 0-3, 4-7, ...; zero lanes beyond */
+static inline v16 tails4(const float *p, int stride, int ng) {
+  __m512 v = _mm512_insertf32x4(_mm512_setzero_ps(), _mm_loadu_ps(p), 0);
+  if (ng > 1) v = _mm512_insertf32x4(v, _mm_loadu_ps(p + stride), 1);
+  if (ng > 2) v = _mm512_insertf32x4(v, _mm_loadu_ps(p + 2 * stride), 2);
+  if (ng > 3) v = _mm512_insertf32x4(v, _mm_loadu_ps(p + 3 * stride), 3);
+  return (v16)v;
+}
+
+/* the inverse: lanes 4 j .. 4 j + 3 to p + j stride, for j < ng */
+static inline void untails4(float *p, int stride, int ng, v16 x) {
+  const __m512 v = (__m512)x;
+  _mm_storeu_ps(p, _mm512_extractf32x4_ps(v, 0));
+  if (ng > 1) _mm_storeu_ps(p + stride, _mm512_extractf32x4_ps(v, 1));
+  if (ng > 2) _mm_storeu_ps(p + 2 * stride, _mm512_extractf32x4_ps(v, 2));
+  if (ng > 3) _mm_storeu_ps(p + 3 * stride, _mm512_extractf32x4_ps(v, 3));
+}
+#endif
+
 #define NV 5           /* vectors per column block */
 #define CB (NV * VL)   /* columns per block */
 
@@ -226,20 +246,29 @@ static void lstm_mean(int n, int K, int GP, const float *whh, const float *wx, c
   }
   memset(gates + (size_t)n * GP, 0, sizeof(float) * VL);  /* read past the last row's g gate */
   memset(h0, 0, sizeof(float) * (size_t)n * HP * 4);      /* h0, h1, c, hsum */
+#if defined(__AVX512F__)
+  const int u_vec = K % VL && K % VL <= 4 ? K / VL * VL : K;  /* units in whole vectors per gait */
+#else
+  const int u_vec = K;
+#endif
   for (int t = 0; t < 50; t++) {
     const float *hprev = (t & 1) ? h1 : h0;
     float *hnext = (t & 1) ? h0 : h1;
+    /* h_0 = 0: the first step's recurrent product adds only zero products (a + 0 w = a; at
+     * most the sign of an exactly zero pre-activation, which no gate or sum can show), so it
+     * is skipped: Kt = 0 at t = 0 */
+    const int Kt = t ? K : 0;
     if (n == 1 && GP % WIDE == 0) {
       for (int col = 0; col < GP; col += WIDE)
-        preact1_wide(col, 0, t, K, GP, HP, whh, wx, base, stroke, pitch, hprev, gates);
+        preact1_wide(col, 0, t, Kt, GP, HP, whh, wx, base, stroke, pitch, hprev, gates);
     } else {
       const int n4 = n / 4 * 4;
       for (int col = 0; col < GP; col += CB) {
-        for (int b = 0; b < n4; b += 4) preact4(col, b, t, K, GP, HP, whh, wx, base, stroke, pitch, hprev, gates);
+        for (int b = 0; b < n4; b += 4) preact4(col, b, t, Kt, GP, HP, whh, wx, base, stroke, pitch, hprev, gates);
         switch (n - n4) {
-          case 3: preact3(col, n4, t, K, GP, HP, whh, wx, base, stroke, pitch, hprev, gates); break;
-          case 2: preact2(col, n4, t, K, GP, HP, whh, wx, base, stroke, pitch, hprev, gates); break;
-          case 1: preact1(col, n4, t, K, GP, HP, whh, wx, base, stroke, pitch, hprev, gates); break;
+          case 3: preact3(col, n4, t, Kt, GP, HP, whh, wx, base, stroke, pitch, hprev, gates); break;
+          case 2: preact2(col, n4, t, Kt, GP, HP, whh, wx, base, stroke, pitch, hprev, gates); break;
+          case 1: preact1(col, n4, t, Kt, GP, HP, whh, wx, base, stroke, pitch, hprev, gates); break;
           default: break;
         }
       }
@@ -247,7 +276,7 @@ static void lstm_mean(int n, int K, int GP, const float *whh, const float *wx, c
     for (int b = 0; b < n; b++) {
       const float *a = gates + (size_t)b * GP;
       const size_t r = (size_t)b * HP;
-      for (int u = 0; u < K; u += VL) {
+      for (int u = 0; u < u_vec; u += VL) {
         const v16 cn = half_sigmoid(ld(a + K + u)) * ld(c + r + u)
                        + half_sigmoid(ld(a + u)) * vtanh(ld(a + 3 * K + u));
         st(c + r + u, cn);
@@ -256,6 +285,26 @@ static void lstm_mean(int n, int K, int GP, const float *whh, const float *wx, c
         st(hsum + r + u, ld(hsum + r + u) + hn);
       }
     }
+#if defined(__AVX512F__)
+    /* The last K - u_vec (<= 4) units of 4 gaits in one vector (lanes 4 j .. 4 j + 3: gait
+     * b0 + j), the same lane arithmetic as above; lanes K .. HP - 1 are then never written. */
+    if (u_vec < K) {
+      for (int b0 = 0; b0 < n; b0 += 4) {
+        const int ng = n - b0 < 4 ? n - b0 : 4;
+        const v16 gi = tails4(gates + (size_t)b0 * GP + u_vec, GP, ng);
+        const v16 gf = tails4(gates + (size_t)b0 * GP + K + u_vec, GP, ng);
+        const v16 go = tails4(gates + (size_t)b0 * GP + 2 * K + u_vec, GP, ng);
+        const v16 gg = tails4(gates + (size_t)b0 * GP + 3 * K + u_vec, GP, ng);
+        const size_t r = (size_t)b0 * HP + u_vec;
+        const v16 cn = half_sigmoid(gf) * tails4(c + r, HP, ng) + half_sigmoid(gi) * vtanh(gg);
+        const v16 hn = half_sigmoid(go) * vtanh(cn);
+        const v16 hs = tails4(hsum + r, HP, ng) + hn;
+        untails4(c + r, HP, ng, cn);
+        untails4(hnext + r, HP, ng, hn);
+        untails4(hsum + r, HP, ng, hs);
+      }
+    }
+#endif
   }
   for (int b = 0; b < n; b++) {
     float acc = 0.0f;
