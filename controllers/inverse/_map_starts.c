@@ -712,6 +712,302 @@ done:
   return ret;
 }
 
+/* ------------------------------------------------------------------------------------
+ * The whole search after the warm starts, in one call: ThrustMapSearcher._run with the
+ * Objective's cache, terms and the searcher's thrust memo (Objective.seed, terms, the
+ * direct kernel call of finsim.controllers.inverse._pattern through its capsule
+ * "_DIRECT_API"), and the start's and the answer's terms that Searcher.search and
+ * Objective.result read, each statement as in Python (the same cache keys, batches, float
+ * operations and order; tests/test_inverse_map_parity.py compares every SearchResult field).
+ *
+ * run(values, ctx, own (n_own, 4), z_map (s, 4), t_map (s,), zc (4,), target, w_t, w_k, keep,
+ *     max_iterations, tol, max_evals, gbuf, tbuf, spec, memo, err, trim, memo_size, bounds)
+ *   -> (z0, z1, z2, z3, loss, thrust, L_t, L_k, start loss, start thrust, start L_t, start L_k,
+ *       n_iterations, n_evals, n_calls) of the best point (before Searcher.search's check
+ *       against the start, own[0]), or None where the Python path must run instead (a point
+ *       not finite, a node out of range, a non-finite map thrust: it raises naming it) */
+typedef struct {
+  int version;
+  size_t size;
+  int (*init)(void *, PyObject *, PyObject *, PyObject *, PyObject *, Py_ssize_t, PyObject *);
+  int (*thrust)(void *, const double *, Py_ssize_t, double *, double *, double *);
+  void (*release)(void *);
+} direct_api_t; /* _pattern.c's table (version 1), written again here */
+
+static const direct_api_t *direct_api;
+
+#define RUN_CACHE 1024 /* cache entries one search may make (it makes ~30) */
+#define RUN_BATCH 96   /* points of one terms call (the direct call's bound) */
+
+typedef struct {
+  double k[RUN_CACHE][4], t[RUN_CACHE];
+  Py_ssize_t n;
+  long long n_evals, n_calls;
+  const double *zc, *steps;
+  double target, w_t, w_k;
+  void *direct;
+  double *gbuf, *tbuf;
+} run_t;
+
+static inline void run_key(const double *z, double *k) { /* Objective.keys: np.round(z, 9) + 0.0 */
+  for (int a = 0; a < 4; a++) k[a] = rint(z[a] * 1e9) / 1e9 + 0.0;
+}
+
+static Py_ssize_t run_find(const run_t *r, const double *k) {
+  for (Py_ssize_t i = 0; i < r->n; i++)
+    if (r->k[i][0] == k[0] && r->k[i][1] == k[1] && r->k[i][2] == k[2] && r->k[i][3] == k[3]) return i;
+  return -1;
+}
+
+/* Objective.terms (w_e = 0) of m points z: loss, thrust, L_t, L_k (each (m,)). 1, 0 for the
+ * Python path (a cache or batch bound), -1 with an exception set (the model's error). */
+static int run_terms(run_t *r, const double *z, Py_ssize_t m, double *loss, double *thr, double *lt, double *lk) {
+  double keys[RUN_BATCH][4], pos[RUN_BATCH][4], sign[RUN_BATCH], tv[RUN_BATCH];
+  Py_ssize_t slot[RUN_BATCH], first[RUN_BATCH], n_new = 0; /* slot: cache entry, or -2 - (new point) */
+  if (m > RUN_BATCH) return 0;
+  for (Py_ssize_t i = 0; i < m; i++) {
+    run_key(z + 4 * i, keys[i]);
+    slot[i] = run_find(r, keys[i]);
+    if (slot[i] >= 0) continue;
+    for (Py_ssize_t j = 0; j < n_new && slot[i] < 0; j++) { /* new in this call already: its first row */
+      const double *q = keys[first[j]];
+      if (q[0] == keys[i][0] && q[1] == keys[i][1] && q[2] == keys[i][2] && q[3] == keys[i][3]) slot[i] = -2 - j;
+    }
+    if (slot[i] <= -2) continue;
+    for (int a = 0; a < 4; a++) pos[n_new][a] = z[4 * i + a] * r->steps[a];
+    sign[n_new] = pos[n_new][1] < 0 ? -1.0 : 1.0;
+    pos[n_new][1] = fabs(pos[n_new][1]);
+    first[n_new] = i;
+    slot[i] = -2 - n_new++;
+  }
+  if (n_new) {
+    if (r->n + n_new > RUN_CACHE) return 0;
+    int made = direct_api->thrust(r->direct, &pos[0][0], n_new, tv, r->gbuf, r->tbuf);
+    if (made < 0) return -1;
+    r->n_calls += made;
+    r->n_evals += n_new;
+    for (Py_ssize_t j = 0; j < n_new; j++) {
+      memcpy(r->k[r->n + j], keys[first[j]], sizeof keys[0]);
+      r->t[r->n + j] = sign[j] * tv[j];
+    }
+    for (Py_ssize_t i = 0; i < m; i++)
+      if (slot[i] <= -2) slot[i] = r->n + (-2 - slot[i]);
+    r->n += n_new;
+  }
+  for (Py_ssize_t i = 0; i < m; i++) {
+    const double ti = r->t[slot[i]];
+    const double *zi = z + 4 * i;
+    thr[i] = ti;
+    lt[i] = fabs(r->target - ti);
+    double d0 = zi[0] - r->zc[0], d1 = zi[1] - r->zc[1], d2 = zi[2] - r->zc[2], d3 = zi[3] - r->zc[3];
+    double sq = d0 * d0 + d1 * d1;
+    sq = sq + d2 * d2;
+    sq = sq + d3 * d3;
+    lk[i] = sqrt(sq);
+    loss[i] = r->w_t * lt[i] + r->w_k * lk[i];
+  }
+  return 1;
+}
+
+static PyObject *run(PyObject *self, PyObject *args) {
+  Py_buffer vb, cb, ownb, zmb, tmb, zcb, gb, tbb;
+  double target, w_t, w_k, tol;
+  int keep, max_iter;
+  long long max_evals;
+  PyObject *spec, *memo, *err, *trim, *bounds;
+  Py_ssize_t memo_size;
+  if (!PyArg_ParseTuple(args, "y*y*y*y*y*y*dddiidLw*w*OOOOnO", &vb, &cb, &ownb, &zmb, &tmb, &zcb, &target, &w_t,
+                        &w_k, &keep, &max_iter, &tol, &max_evals, &gb, &tbb, &spec, &memo, &err, &trim, &memo_size,
+                        &bounds))
+    return NULL;
+  PyObject *ret = NULL;
+  run_t *r = NULL;
+  void *handle = NULL;
+  int have_direct = 0;
+  double *work = NULL;
+  if (!direct_api) {
+    direct_api = (const direct_api_t *)PyCapsule_Import("finsim.controllers.inverse._pattern._DIRECT_API", 0);
+    if (!direct_api) goto done;
+    if (direct_api->version != 1) {
+      direct_api = NULL;
+      PyErr_SetString(PyExc_ValueError, "map run: the _pattern direct API has another version");
+      goto done;
+    }
+  }
+  {
+    grid_t gr;
+    domain_t d;
+    const double *scales;
+    Py_ssize_t n_s;
+    if (!ctx_from(&vb, &cb, &gr, &d, &scales, &n_s)) goto done;
+    const Py_ssize_t n_own = ownb.len / 32, s = tmb.len / 8, n = n_own + s;
+    if (ownb.len % 32 || n_own < 1 || zmb.len != 32 * s || zcb.len != 32 || keep < 1 || max_iter < 1 ||
+        gb.len < 4 * tbb.len || 2 * n > RUN_BATCH || (1 + n_s) * (Py_ssize_t)keep > RUN_BATCH) {
+      if (ownb.len % 32 || n_own < 1 || zmb.len != 32 * s || zcb.len != 32 || keep < 1 || max_iter < 1 ||
+          gb.len < 4 * tbb.len) {
+        PyErr_SetString(PyExc_ValueError, "map run: bad buffer sizes or counts");
+        goto done;
+      }
+      ret = Py_NewRef(Py_None); /* batches beyond the bound: the Python path */
+      goto done;
+    }
+    const double *own = (const double *)ownb.buf, *zm = (const double *)zmb.buf, *tm = (const double *)tmb.buf;
+    for (Py_ssize_t i = 0; i < s; i++)
+      if (!isfinite(tm[i])) {
+        ret = Py_NewRef(Py_None);
+        goto done;
+      }
+    r = (run_t *)malloc(sizeof(run_t));
+    handle = malloc(direct_api->size);
+    /* pts (2 n, 4) and their loss, thrust, L_t, L_k; the candidates (RUN_BATCH, 4) and theirs */
+    work = (double *)malloc(sizeof(double) * (size_t)(16 * n + 8 * RUN_BATCH));
+    if (!r || !handle || !work) {
+      PyErr_NoMemory();
+      goto done;
+    }
+    if (!direct_api->init(handle, spec, memo, err, trim, memo_size, bounds)) goto done;
+    have_direct = 1;
+    r->n = 0;
+    r->n_evals = r->n_calls = 0;
+    r->zc = (const double *)zcb.buf;
+    r->steps = d.steps;
+    r->target = target;
+    r->w_t = w_t;
+    r->w_k = w_k;
+    r->direct = handle;
+    r->gbuf = (double *)gb.buf;
+    r->tbuf = (double *)tbb.buf;
+    double *pts = work, *loss = pts + 8 * n, *thr = loss + 2 * n, *lt = thr + 2 * n, *lk = lt + 2 * n;
+    double *cand = lk + 2 * n, *cl = cand + 4 * RUN_BATCH, *ct = cl + RUN_BATCH, *clt = ct + RUN_BATCH,
+           *clk = clt + RUN_BATCH;
+    /* Objective.seed: the map starts' own thrusts (setdefault: the first of equal keys) */
+    for (Py_ssize_t i = 0; i < s; i++) {
+      double k[4];
+      run_key(zm + 4 * i, k);
+      if (run_find(r, k) < 0) {
+        memcpy(r->k[r->n], k, sizeof k);
+        r->t[r->n++] = tm[i];
+      }
+    }
+    /* call 1: the starts (own rows, then the map's) and the first Newton step of each */
+    for (Py_ssize_t q = 0; q < n; q++) {
+      const double *z = q < n_own ? own + 4 * q : zm + 4 * (q - n_own);
+      double t, g[4];
+      for (int a = 0; a < 4; a++) pts[4 * q + a] = z[a];
+      if (!interp_row(&gr, z, &t, g) || !newton_row(z, q < n_own ? t : tm[q - n_own], g, r->zc, target, &d,
+                                                     pts + 4 * (n + q))) {
+        ret = Py_NewRef(Py_None);
+        goto done;
+      }
+    }
+    int st = run_terms(r, pts, 2 * n, loss, thr, lt, lk);
+    if (st <= 0) {
+      if (st == 0) ret = Py_NewRef(Py_None);
+      goto done;
+    }
+    Py_ssize_t jb = 0; /* np.argmin: the first least loss */
+    for (Py_ssize_t q = 1; q < 2 * n; q++)
+      if (loss[q] < loss[jb]) jb = q;
+    double best_z[4], best_f = loss[jb];
+    memcpy(best_z, pts + 4 * jb, sizeof best_z);
+    /* np.argsort(loss[n:], kind="stable")[:keep]: the keep least, ties in index order */
+    Py_ssize_t order[RUN_BATCH], k_live = 0;
+    for (Py_ssize_t q = 0; q < n; q++) {
+      Py_ssize_t at = k_live < keep ? k_live++ : k_live; /* insertion into the sorted prefix */
+      if (at == keep && !(loss[n + q] < loss[n + order[keep - 1]])) continue;
+      if (at == keep) at = keep - 1;
+      while (at > 0 && loss[n + q] < loss[n + order[at - 1]]) {
+        order[at] = order[at - 1];
+        at--;
+      }
+      order[at] = q;
+    }
+    double pz[4 * RUN_BATCH], ptv[RUN_BATCH], cz[4 * RUN_BATCH], ctv[RUN_BATCH];
+    for (Py_ssize_t q = 0; q < k_live; q++) {
+      memcpy(pz + 4 * q, pts + 4 * order[q], 4 * sizeof(double));
+      ptv[q] = thr[order[q]];
+      memcpy(cz + 4 * q, pts + 4 * (n + order[q]), 4 * sizeof(double));
+      ctv[q] = thr[n + order[q]];
+    }
+    int n_iter = 1;
+    while (n_iter < max_iter && k_live > 0 && !(r->n_evals >= max_evals)) {
+      /* ThrustMapSearcher._refine (the statements of refine() above) */
+      Py_ssize_t kl = 0;
+      double lz[4 * RUN_BATCH], ltv[RUN_BATCH];
+      int live[RUN_BATCH];
+      for (Py_ssize_t q = 0; q < k_live; q++) {
+        int moved = 0;
+        for (int a = 0; a < 4; a++) moved |= fabs(cz[4 * q + a] - pz[4 * q + a]) > 1e-12;
+        live[q] = fabs(target - ctv[q]) > tol && moved;
+        if (live[q]) {
+          memcpy(lz + 4 * kl, cz + 4 * q, 4 * sizeof(double));
+          ltv[kl++] = ctv[q];
+        }
+      }
+      if (kl == 0) break;
+      for (Py_ssize_t qq = 0, q = 0; q < k_live; q++) {
+        if (!live[q]) continue;
+        const double *z = cz + 4 * q, *z0 = pz + 4 * q;
+        double t, g[4], sv[4];
+        if (!interp_row(&gr, z, &t, g)) {
+          ret = Py_NewRef(Py_None);
+          goto done;
+        }
+        for (int a = 0; a < 4; a++) sv[a] = z[a] - z0[a];
+        double ss = dot4(sv, sv);
+        int sec = ss > 1e-18;
+        double corr = ((ctv[q] - ptv[q]) - dot4(g, sv)) / (sec ? ss : 1.0);
+        double w = sec ? corr : 0.0;
+        for (int a = 0; a < 4; a++) g[a] = g[a] + w * sv[a];
+        double *nxt = cand + 4 * qq;
+        int finite = newton_row(z, ctv[q], g, r->zc, target, &d, nxt);
+        for (Py_ssize_t i = 0; i < n_s; i++)
+          if (!scaled_row(z, nxt, scales[i], &d, cand + 4 * ((1 + i) * kl + qq))) finite = 0;
+        if (!finite) {
+          ret = Py_NewRef(Py_None);
+          goto done;
+        }
+        qq++;
+      }
+      const Py_ssize_t mc = (1 + n_s) * kl;
+      st = run_terms(r, cand, mc, cl, ct, clt, clk);
+      if (st <= 0) {
+        if (st == 0) ret = Py_NewRef(Py_None);
+        goto done;
+      }
+      n_iter++;
+      Py_ssize_t kb = 0;
+      for (Py_ssize_t q = 1; q < mc; q++)
+        if (cl[q] < cl[kb]) kb = q;
+      if (cl[kb] < best_f) {
+        best_f = cl[kb];
+        memcpy(best_z, cand + 4 * kb, sizeof best_z);
+      }
+      memcpy(pz, lz, sizeof(double) * 4 * (size_t)kl);
+      memcpy(ptv, ltv, sizeof(double) * (size_t)kl);
+      memcpy(cz, cand, sizeof(double) * 4 * (size_t)kl);
+      memcpy(ctv, ct, sizeof(double) * (size_t)kl);
+      k_live = kl;
+    }
+    /* the answer's and the start's terms (Searcher.search, Objective.result: from the cache) */
+    double bl, bt, blt, blk, sl, stv, slt, slk;
+    if (run_terms(r, best_z, 1, &bl, &bt, &blt, &blk) <= 0 || run_terms(r, own, 1, &sl, &stv, &slt, &slk) <= 0) {
+      if (!PyErr_Occurred()) ret = Py_NewRef(Py_None);
+      goto done;
+    }
+    ret = Py_BuildValue("(ddddddddddddiLL)", best_z[0], best_z[1], best_z[2], best_z[3], bl, bt, blt, blk, sl, stv,
+                        slt, slk, n_iter, r->n_evals, r->n_calls);
+  }
+done:
+  if (have_direct) direct_api->release(handle);
+  free(handle);
+  free(r);
+  free(work);
+  PyBuffer_Release(&vb); PyBuffer_Release(&cb); PyBuffer_Release(&ownb); PyBuffer_Release(&zmb);
+  PyBuffer_Release(&tmb); PyBuffer_Release(&zcb); PyBuffer_Release(&gb); PyBuffer_Release(&tbb);
+  return ret;
+}
+
 static PyMethodDef methods[] = {
     {"choose", choose, METH_VARARGS, "The map searcher's warm-start indices in one pass (see the file's header)."},
     {"interpolate", interpolate, METH_VARARGS, "ThrustMap.interpolate's statements per point."},
@@ -719,6 +1015,7 @@ static PyMethodDef methods[] = {
     {"scaled", scaled, METH_VARARGS, "The projected scaled Newton steps of a refinement call."},
     {"start_points", start_points, METH_VARARGS, "The first forward call's points of ThrustMapSearcher._run."},
     {"refine", refine, METH_VARARGS, "One refinement step of ThrustMapSearcher._run (its live starts' candidates)."},
+    {"run", run, METH_VARARGS, "ThrustMapSearcher's search after the warm starts, in one call (see its comment)."},
     {NULL, NULL, 0, NULL}};
 
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_map_starts",

@@ -872,4 +872,37 @@ static PyMethodDef methods[] = {
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_pattern",
                                     "HJPS and GPS loop in C (controllers/inverse/_pattern.c).", -1, methods};
 
-PyMODINIT_FUNC PyInit__pattern(void) { return PyModule_Create(&module); }
+/* The direct model call for the map searcher's compiled run (controllers/inverse/_map_starts.c,
+ * run): a capsule "_DIRECT_API" holding this table. The handle is opaque to the caller, which
+ * allocates `size` bytes for it; init takes the spec tuple and the memo arguments of terms()
+ * (1, or 0 with an exception set), thrust is direct_thrust (forward calls made, -1 with an
+ * exception set), release drops the buffer views. Layout written again in _map_starts.c
+ * (direct_api_t); version 1. */
+typedef struct {
+  int version;
+  size_t size;
+  int (*init)(void *, PyObject *, PyObject *, PyObject *, PyObject *, Py_ssize_t, PyObject *);
+  int (*thrust)(void *, const double *, Py_ssize_t, double *, double *, double *);
+  void (*release)(void *);
+} direct_api_t;
+
+static int api_init(void *h, PyObject *spec, PyObject *memo, PyObject *err, PyObject *trim, Py_ssize_t memo_size,
+                    PyObject *bounds) {
+  return direct_init((direct_t *)h, spec, memo, err, trim, memo_size, bounds);
+}
+static int api_thrust(void *h, const double *g, Py_ssize_t n, double *t, double *gbuf, double *tbuf) {
+  return direct_thrust((direct_t *)h, g, n, t, gbuf, tbuf);
+}
+static void api_release(void *h) { direct_release((direct_t *)h); }
+static direct_api_t direct_api = {1, sizeof(direct_t), api_init, api_thrust, api_release};
+
+PyMODINIT_FUNC PyInit__pattern(void) {
+  PyObject *m = PyModule_Create(&module);
+  PyObject *cap = m ? PyCapsule_New(&direct_api, "finsim.controllers.inverse._pattern._DIRECT_API", NULL) : NULL;
+  if (!cap || PyModule_AddObject(m, "_DIRECT_API", cap) < 0) {
+    Py_XDECREF(cap);
+    Py_XDECREF(m);
+    return NULL;
+  }
+  return m;
+}

@@ -137,6 +137,10 @@ class Searcher:
             rng = np.random.default_rng(self.seed)
         elif not isinstance(rng, np.random.Generator):
             raise ValueError(f"rng = {rng!r} must be a numpy.random.Generator or None")
+        return self._search(obj, rng)
+
+    def _search(self, obj: Objective, rng: np.random.Generator) -> SearchResult:
+        """:meth:`search` after its checks: the start, :meth:`_run`, the answer (never worse than the start)."""
         self.choose_start(obj)
         z_best, n_iter = self._run(obj, rng)
         z_best = np.asarray(z_best, dtype=float).reshape(4)

@@ -508,16 +508,21 @@ class Objective:
         z_best = np.asarray(z_best, dtype=float).reshape(1, 4)
         loss, thrust, lt, lk, le = self.terms(z_best)
         start_loss = float(self.evaluate(self.z_start[None])[0])
-        st, pt, ft, ot = (z_best[0] * _STEPS).tolist()
-        if math.isfinite(st + pt + ft + ot) and st >= -gait_mod._TOL:  # from_motor, in floats
-            if pt < 0:
-                st, ot = -st, -ot
-            gait = np.array([st + 0.0, pt + 0.0, ft + 0.0, ot + 0.0])
-        else:  # raises naming the stroke
-            gait = gait_mod.from_motor(gait_mod.from_normalised(z_best))[0] + 0.0
         return SearchResult(
-            gait=gait, thrust_n=float(thrust[0]), loss=float(loss[0]),
+            gait=gait_of(z_best), thrust_n=float(thrust[0]), loss=float(loss[0]),
             thrust_loss_n=float(lt[0]), kinematic_loss=float(lk[0]),
             efficiency_loss=float(le[0]), n_evals=self.n_evals, n_calls=self.n_calls,
             start_loss=start_loss, searcher=searcher, n_iterations=int(n_iterations),
         )
+
+
+def gait_of(z_best) -> np.ndarray:
+    """The gait ``(4,)`` (paper's notation) of one normalised motor-space point ``(1, 4)``:
+    ``from_motor(from_normalised(z))`` in Python floats (the same bits), or through those
+    functions where they raise (a non-finite point, a negative stroke)."""
+    st, pt, ft, ot = (z_best[0] * _STEPS).tolist()
+    if math.isfinite(st + pt + ft + ot) and st >= -gait_mod._TOL:  # from_motor, in floats
+        if pt < 0:
+            st, ot = -st, -ot
+        return np.array([st + 0.0, pt + 0.0, ft + 0.0, ot + 0.0])
+    return gait_mod.from_motor(gait_mod.from_normalised(z_best))[0] + 0.0  # raises naming the stroke

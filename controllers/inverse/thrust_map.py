@@ -72,7 +72,11 @@ numpy paths' arithmetic in the same order (bit-identical answers,
 warm starts visit only the boxes of the map (:meth:`ThrustMap.blocks`) whose lower bound of
 the loss can still rank (a few hundred of the ~20 000 points, not the whole thrust band of
 the ranked losses), and between two forward calls ``_run`` makes one kernel call
-(``start_points``, ``refine``) instead of some 10 to 30 numpy calls.
+(``start_points``, ``refine``) instead of some 10 to 30 numpy calls. With the fused LSTM
+and the thrust memo, everything after the warm starts is one call (``_map_starts.run``,
+:meth:`ThrustMapSearcher._search_compiled`): the refinement, the Objective's cache and
+terms, the direct kernel call and the result's terms, the same statements
+(``tests/test_inverse_map_run.py``: every result field and the memo equal).
 One caveat: the warm starts' ``L_k`` reproduces the bits of numpy's ``z @ z_c`` under
 OpenBLAS (numpy's wheels); under another BLAS the two paths may round ``L_k`` apart in the
 last bit and order exact ties differently, so the starts (valid either way) and with them
@@ -85,7 +89,7 @@ import numpy as np
 
 from finsim import gait as gait_mod
 from finsim.controllers.inverse.base import Searcher, check_positive, reversal_flip
-from finsim.controllers.inverse.loss import Objective, project_z
+from finsim.controllers.inverse.loss import Objective, SearchResult, gait_of, project_z
 from finsim.controllers.inverse.map_table import ThrustMap, cache_dir, grid_axes, thrust_map  # noqa: F401
 
 try:  # the optional one-pass warm-start kernel (controllers/inverse/_map_starts.c)
@@ -374,6 +378,50 @@ class ThrustMapSearcher(Searcher):
         nxt = self.newton_steps(obj, cur_z, cur_t, g)
         cand = np.vstack([nxt, self._scaled_steps(cur_z, nxt)]) if self.step_scales else nxt
         return cur_z, cur_t, cand
+
+    #: whether a search may run in one compiled call (``_map_starts.run``) where it can; tests
+    #: switch it off to compare with the Python statements
+    fused_run = True
+
+    def _search(self, obj: Objective, rng: np.random.Generator) -> SearchResult:
+        """:meth:`Searcher._search`, in one compiled call after the warm starts where it can
+        (:meth:`_search_compiled`), else in Python; the same answer either way."""
+        out = self._search_compiled(obj) if self.fused_run else None
+        return super()._search(obj, rng) if out is None else out
+
+    def _search_compiled(self, obj: Objective) -> SearchResult | None:
+        """The search after the warm starts by ``_map_starts.run``: :meth:`_run`, the base's
+        check against the start and :meth:`Objective.result` in C, with the Objective's cache
+        and terms and the direct kernel call with the searcher's memo (its statements, in
+        order: every field of the result is the Python path's). None where it does not
+        apply (no kernel, ``w_e > 0``, no direct kernel call: not the fused LSTM with a
+        memo) or where the Python path must run (a non-finite point: it raises naming it).
+        Why: the Python path's glue between its C calls (about 15 calls into C and numpy
+        per search, each touching caches the LSTM has just evicted) cost about 0.2 ms of the
+        worst ~0.9 ms search (issue 13)."""
+        if not self.kernel or obj.w_e != 0.0:
+            return None
+        gbuf, tbuf, _, direct = obj.kernel_io()
+        if not direct:
+            return None
+        z_map, t_map = self.warm_starts(obj)
+        flip = reversal_flip(obj)
+        own = obj.z_start[None] if flip is None else np.vstack([obj.z_start, flip])
+        out = _map_starts.run(self._kernel_values, self._kernel_ctx, np.ascontiguousarray(own, dtype=np.float64),
+                              np.ascontiguousarray(z_map, dtype=np.float64), np.ascontiguousarray(t_map, dtype=np.float64),
+                              np.ascontiguousarray(obj.z_current, dtype=np.float64), float(obj.target_n), obj.w_t,
+                              obj.w_k, self.keep, self.max_iterations, self.tol_n, min(obj.max_evals, 2 ** 62),
+                              gbuf, tbuf, *direct)
+        if out is None:
+            return None
+        z0, z1, z2, z3, loss, thrust, lt, lk, s_loss, s_thrust, s_lt, s_lk, n_iter, n_evals, n_calls = out
+        obj.n_evals, obj.n_calls = n_evals, n_calls
+        z_best = np.array([[z0, z1, z2, z3]])
+        if loss > s_loss:  # Searcher._search: never worse than the start
+            z_best, loss, thrust, lt, lk = obj.z_start[None], s_loss, s_thrust, s_lt, s_lk
+        return SearchResult(gait=gait_of(z_best), thrust_n=thrust, loss=loss, thrust_loss_n=lt,
+                            kinematic_loss=lk, efficiency_loss=0.0, n_evals=n_evals, n_calls=n_calls,
+                            start_loss=s_loss, searcher=self.name, n_iterations=n_iter)
 
     def _run(self, obj: Objective, rng: np.random.Generator):
         z_map, t_map = self.warm_starts(obj)
