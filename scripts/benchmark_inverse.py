@@ -4,7 +4,7 @@ Usage::
 
     python scripts/benchmark_inverse.py [--model lstm|dnn|analytic|PATH] [--per-set 20]
                                         [--repeats 3] [--searchers mc,hjps,gps,map,...]
-                                        [--requests paper,signed]
+                                        [--requests paper,signed] [--sweeps 3]
 
 Requests, two kinds (``--requests``):
 
@@ -18,26 +18,31 @@ Requests, two kinds (``--requests``):
 Each for w_t in {0.9, 0.95, 1.0}, each searcher chaining its own answers as the next
 current gait (as onboard), with its thrust memo (``Searcher.memo``, batch-invariant
 models) emptied at the start of each chain and restored before each repeat of a call, so
-a repeat finds only what the chain's earlier calls memoised. Every call is timed
-``--repeats`` times on the same inputs
-(deterministic: same rng seed) and the call's time is the minimum of its repeats (as
-``timeit`` does: the machine is shared, and other processes only ever add time); the
-table gives the median, p99 and worst over calls of those per-call times, and the mean /
-max forward calls and evaluated gaits per search (the load-independent cost), and the
-searcher's construction time (the map build, or its load from the disk cache). The
-``--retime`` slowest calls are then timed ``--retime-repeats`` more times each (from the
-same memo, the same rng seed) and the table gives p99 and worst again with those
-minima: this machine's speed drifts by 10-25 % over seconds, and a call that met such a
-stretch in all its repeats is otherwise reported at the machine's cost, not its own. One
-torch thread. Reference in the same run: plain ``nn.LSTM(6, 100)`` at batch 50
-(``bench_reference.py``); the load average is printed before and after.
+a repeat finds only what the chain's earlier calls memoised.
+
+Timing. Every call is timed ``--repeats`` times in a row on the same inputs
+(deterministic: same rng seed), and the whole sequence of calls is run ``--sweeps`` times
+(default 3); a call's time is the minimum over all its repeats in all sweeps (as
+``timeit`` takes the minimum: other processes only ever add time). Why sweeps: this
+machine (a shared VM) has slow stretches of tens of milliseconds, 30-50 % slower, at
+random; the repeats of one call, a few milliseconds apart, fall in the same stretch, so
+the worst of 600 calls timed that way measures the machine's worst stretch rather than
+the call. Sweeps seconds apart decorrelate them: in three sweeps of the map searcher's
+600 signed calls the ten slowest calls of each sweep had at most 3 in common with the
+ten slowest of another. The table gives the median, p99 and worst over calls of those
+per-call times, the same of the first sweep alone (its repeats only: the old, in-sequence
+reading), the mean / max forward calls and evaluated gaits per search (the load-independent
+cost) and the searcher's construction time (the map build, or its load from the disk
+cache). The answers of every sweep must be the first sweep's (a determinism check; a
+difference is reported). One torch thread. Reference in the same run: plain
+``nn.LSTM(6, 100)`` at batch 50 (``bench_reference.py``); the load average is printed
+before and after.
 """
 
 from __future__ import annotations
 
 from bench_reference import load_average, lstm_reference_ms, stats_ms  # noqa: I001  (first: pins thread pools)
 import argparse
-import heapq
 import time
 
 import numpy as np
@@ -59,8 +64,8 @@ def main(argv=None) -> int:
     p.add_argument("--repeats", type=int, default=5, help="timings per call (minimum taken)")
     p.add_argument("--searchers", default=",".join(SEARCHERS), help="comma-separated names")
     p.add_argument("--requests", default="paper,signed", help="comma-separated: paper, signed")
-    p.add_argument("--retime", type=int, default=20, help="slowest calls re-timed at the end")
-    p.add_argument("--retime-repeats", type=int, default=10, help="repeats of each re-timed call")
+    p.add_argument("--sweeps", type=int, default=3,
+                   help="runs of the whole call sequence (a call's time: its minimum over all)")
     args = p.parse_args(argv)
     one_torch_thread()
     load0 = load_average()
@@ -68,10 +73,12 @@ def main(argv=None) -> int:
     ref = lstm_reference_ms()
     names = [n.strip() for n in args.searchers.split(",") if n.strip()]
     kinds = [k.strip() for k in args.requests.split(",") if k.strip()]
-    lines = ["| requests | searcher | median ms | p99 ms | worst ms | p99 ms, re-timed | worst ms, re-timed | "
-             "mean calls | max calls | max gaits | reversals | build s |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
-    bar = progress(total=len(names) * len(kinds) * 3 * 10 * args.per_set, desc="benchmark", unit="call")
+    if args.sweeps < 1 or args.repeats < 1:
+        p.error(f"--sweeps = {args.sweeps}, --repeats = {args.repeats}: each must be >= 1")
+    lines = ["| requests | searcher | median ms | p99 ms | worst ms | median ms, first sweep | "
+             "p99 ms, first sweep | worst ms, first sweep | mean calls | max calls | max gaits | reversals | build s |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    bar = progress(total=len(names) * len(kinds) * 3 * 10 * args.per_set * args.sweeps, desc="benchmark", unit="call")
     for kind in kinds:
         lo, hi = RANGES[kind]
         sets = [(dt, synthetic.synthetic_requests(dt, args.per_set, np.random.default_rng([0, k]), lo, hi))
@@ -80,56 +87,48 @@ def main(argv=None) -> int:
             t0 = time.perf_counter()
             s = make_searcher(name, model)
             build_s = time.perf_counter() - t0
-            times, calls, evals, n_rev = [], [], [], 0
-            slow: list = []  # heap of the --retime slowest calls: (ms, index, inputs, memo before)
-            for wt in synthetic.THRUST_WEIGHTS:
-                for k, (_, reqs) in enumerate(sets):
-                    cur = synthetic.INITIAL_GAIT.copy()
-                    if getattr(s, "memo", None) is not None:
-                        s.memo.clear()  # a chain is a new mission: nothing memoised yet
-                    for i, target in enumerate(reqs):
-                        n_rev += int(np.sign(target) != np.sign(cur[1]))
-                        ts = []
-                        # every repeat starts from the memo the chain had before this call
-                        # (else repeats 2.. would find every gait memoised)
-                        memo0 = None if getattr(s, "memo", None) is None else dict(s.memo)
-                        for _ in range(args.repeats):
-                            rng = np.random.default_rng([k, i])
-                            if memo0 is not None:
-                                s.memo.clear()
-                                s.memo.update(memo0)
-                            t1 = time.perf_counter()
-                            r = s.search(float(target), cur, wt, 1 - wt, rng=rng)
-                            ts.append(time.perf_counter() - t1)
-                        times.append(1e3 * min(ts))
-                        if args.retime > 0 and (len(slow) < args.retime or times[-1] > slow[0][0]):
-                            item = (times[-1], len(times) - 1, (float(target), cur, wt, [k, i]), memo0)
-                            (heapq.heappush if len(slow) < args.retime else heapq.heapreplace)(slow, item)
-                        calls.append(r.n_calls)
-                        evals.append(r.n_evals)
-                        cur = r.gait
-                        bar.update(1)
-            med, p99, worst = stats_ms(times)
-            # The slowest calls again, each from its own memo, more repeats: a call that was slow
-            # only because the machine was (this one's speed drifts by 10-25 % over seconds) is
-            # then timed at its own cost; one that is slow by itself stays slow. Its time is the
-            # minimum over all its repeats, as for every other call.
-            retimed = list(times)
-            for _, j, (target, cur, wt, seed), memo0 in slow:
-                for _ in range(args.retime_repeats):
-                    if memo0 is not None:
-                        s.memo.clear()
-                        s.memo.update(memo0)
-                    rng = np.random.default_rng(seed)
-                    t1 = time.perf_counter()
-                    s.search(target, cur, wt, 1 - wt, rng=rng)
-                    retimed[j] = min(retimed[j], 1e3 * (time.perf_counter() - t1))
-            _, p99_r, worst_r = stats_ms(retimed)
-            lines.append(f"| {kind} | {name} | {med:.3f} | {p99:.3f} | {worst:.3f} | {p99_r:.3f} | {worst_r:.3f} | "
-                         f"{np.mean(calls):.2f} | {np.max(calls)} | {np.max(evals)} | {n_rev} | {build_s:.2f} |")
+            sweeps, answers = [], None
+            for _ in range(args.sweeps):
+                times, calls, evals, gaits, n_rev = [], [], [], [], 0
+                for wt in synthetic.THRUST_WEIGHTS:
+                    for k, (_, reqs) in enumerate(sets):
+                        cur = synthetic.INITIAL_GAIT.copy()
+                        if getattr(s, "memo", None) is not None:
+                            s.memo.clear()  # a chain is a new mission: nothing memoised yet
+                        for i, target in enumerate(reqs):
+                            n_rev += int(np.sign(target) != np.sign(cur[1]))
+                            ts = []
+                            # every repeat starts from the memo the chain had before this call
+                            # (else repeats 2.. would find every gait memoised)
+                            memo0 = None if getattr(s, "memo", None) is None else dict(s.memo)
+                            for _ in range(args.repeats):
+                                rng = np.random.default_rng([k, i])
+                                if memo0 is not None:
+                                    s.memo.clear()
+                                    s.memo.update(memo0)
+                                t1 = time.perf_counter()
+                                r = s.search(float(target), cur, wt, 1 - wt, rng=rng)
+                                ts.append(time.perf_counter() - t1)
+                            times.append(1e3 * min(ts))
+                            calls.append(r.n_calls)
+                            evals.append(r.n_evals)
+                            gaits.append(r.gait.tobytes())
+                            cur = r.gait
+                            bar.update(1)
+                if answers is None:
+                    answers = gaits
+                elif gaits != answers:
+                    print(f"warning: {name} on {kind} requests answered differently in a later sweep "
+                          f"({sum(a != b for a, b in zip(answers, gaits))} of {len(gaits)} calls): not deterministic")
+                sweeps.append(times)
+            first = stats_ms(sweeps[0])
+            med, p99, worst = stats_ms(list(np.min(np.array(sweeps), axis=0)))
+            lines.append(f"| {kind} | {name} | {med:.3f} | {p99:.3f} | {worst:.3f} | {first[0]:.3f} | {first[1]:.3f} | "
+                         f"{first[2]:.3f} | {np.mean(calls):.2f} | {np.max(calls)} | {np.max(evals)} | {n_rev} | "
+                         f"{build_s:.2f} |")
     bar.close()
     ref2 = lstm_reference_ms()
-    print(f"model: {args.model}; {len(times)} calls per searcher and request kind; "
+    print(f"model: {args.model}; {len(times)} calls per searcher and request kind; {args.sweeps} sweeps of "
           f"{args.repeats} repeats each (minimum); load average {load0} before, {load_average()} after")
     print(f"reference, same run: nn.LSTM(6, 100) at batch 50, one thread: median {ref[0]:.3f} ms "
           f"(p99 {ref[1]:.3f}) before, {ref2[0]:.3f} ms (p99 {ref2[1]:.3f}) after")
