@@ -129,3 +129,28 @@ def test_compiled_run_raises_the_models_error_for_a_non_finite_thrust(lstm):
         s.fused_run = fused
         with pytest.raises(ValueError, match="mean_thrust_n"):
             s.search(0.8, synthetic.INITIAL_GAIT, 0.9, 0.1)
+
+
+def test_compiled_run_with_a_cache_beyond_its_first_capacity_and_huge_counts(lstm, monkeypatch):
+    """Review cases: a search that makes more cache entries than the run's first capacity
+    (1024; it grows, it does not hand over to the Python path after its calls were memoised,
+    which had reported fewer forward calls), and counts beyond 32 bits (an OverflowError)."""
+    calls = _counting(monkeypatch)
+    opts = {"max_evals": 10 ** 6, "max_iterations": 50, "keep": 8, "n_starts": 6, "n_nearest": 7, "tol_n": 0.0}
+    fast, slow = _pair(lstm, **opts)
+    a, b = fast.search(0.5, synthetic.INITIAL_GAIT, 0.9, 0.1), slow.search(0.5, synthetic.INITIAL_GAIT, 0.9, 0.1)
+    _same(a, b)
+    assert a.n_evals > 1024 and calls == [True]
+    fast, slow = _pair(lstm, keep=2 ** 31, max_iterations=2 ** 40)
+    _same(fast.search(0.5, synthetic.INITIAL_GAIT, 0.9, 0.1), slow.search(0.5, synthetic.INITIAL_GAIT, 0.9, 0.1))
+
+
+def test_compiled_run_needs_the_pattern_extension(lstm, monkeypatch):
+    """Without _pattern (an optional build) the run's direct call is missing: the Python path."""
+    from finsim.controllers.inverse import loss as loss_mod
+
+    calls = _counting(monkeypatch)
+    s = make_searcher("map", lstm)
+    monkeypatch.setattr(loss_mod, "_objective_kernel", None)
+    r = s.search(0.5, synthetic.INITIAL_GAIT, 0.9, 0.1)
+    assert calls == [] and r.n_calls >= 1

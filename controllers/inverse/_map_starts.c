@@ -736,12 +736,12 @@ typedef struct {
 
 static const direct_api_t *direct_api;
 
-#define RUN_CACHE 1024 /* cache entries one search may make (it makes ~30) */
+#define RUN_CACHE 1024 /* the cache's first capacity (a search makes ~30 entries; grown as needed) */
 #define RUN_BATCH 96   /* points of one terms call (the direct call's bound) */
 
 typedef struct {
-  double k[RUN_CACHE][4], t[RUN_CACHE];
-  Py_ssize_t n;
+  double (*k)[4], *t; /* the cache: cap entries, n used */
+  Py_ssize_t n, cap;
   long long n_evals, n_calls;
   const double *zc, *steps;
   double target, w_t, w_k;
@@ -759,8 +759,25 @@ static Py_ssize_t run_find(const run_t *r, const double *k) {
   return -1;
 }
 
+/* room for `need` cache entries (the Python cache has no bound): 1, or 0 with MemoryError */
+static int run_reserve(run_t *r, Py_ssize_t need) {
+  if (need <= r->cap) return 1;
+  Py_ssize_t cap = r->cap;
+  while (cap < need) cap *= 2;
+  double(*k)[4] = (double(*)[4])realloc(r->k, sizeof(double) * 4 * (size_t)cap);
+  if (k) r->k = k;
+  double *t = k ? (double *)realloc(r->t, sizeof(double) * (size_t)cap) : NULL;
+  if (!t) {
+    PyErr_NoMemory();
+    return 0;
+  }
+  r->t = t;
+  r->cap = cap;
+  return 1;
+}
+
 /* Objective.terms (w_e = 0) of m points z: loss, thrust, L_t, L_k (each (m,)). 1, 0 for the
- * Python path (a cache or batch bound), -1 with an exception set (the model's error). */
+ * Python path (the batch bound), -1 with an exception set (the model's error, no memory). */
 static int run_terms(run_t *r, const double *z, Py_ssize_t m, double *loss, double *thr, double *lt, double *lk) {
   double keys[RUN_BATCH][4], pos[RUN_BATCH][4], sign[RUN_BATCH], tv[RUN_BATCH];
   Py_ssize_t slot[RUN_BATCH], first[RUN_BATCH], n_new = 0; /* slot: cache entry, or -2 - (new point) */
@@ -781,7 +798,7 @@ static int run_terms(run_t *r, const double *z, Py_ssize_t m, double *loss, doub
     slot[i] = -2 - n_new++;
   }
   if (n_new) {
-    if (r->n + n_new > RUN_CACHE) return 0;
+    if (!run_reserve(r, r->n + n_new)) return -1;
     int made = direct_api->thrust(r->direct, &pos[0][0], n_new, tv, r->gbuf, r->tbuf);
     if (made < 0) return -1;
     r->n_calls += made;
@@ -812,11 +829,10 @@ static int run_terms(run_t *r, const double *z, Py_ssize_t m, double *loss, doub
 static PyObject *run(PyObject *self, PyObject *args) {
   Py_buffer vb, cb, ownb, zmb, tmb, zcb, gb, tbb;
   double target, w_t, w_k, tol;
-  int keep, max_iter;
-  long long max_evals;
+  long long keep, max_iter, max_evals; /* Python ints (the caller clamps them to 2**62) */
   PyObject *spec, *memo, *err, *trim, *bounds;
   Py_ssize_t memo_size;
-  if (!PyArg_ParseTuple(args, "y*y*y*y*y*y*dddiidLw*w*OOOOnO", &vb, &cb, &ownb, &zmb, &tmb, &zcb, &target, &w_t,
+  if (!PyArg_ParseTuple(args, "y*y*y*y*y*y*dddLLdLw*w*OOOOnO", &vb, &cb, &ownb, &zmb, &tmb, &zcb, &target, &w_t,
                         &w_k, &keep, &max_iter, &tol, &max_evals, &gb, &tbb, &spec, &memo, &err, &trim, &memo_size,
                         &bounds))
     return NULL;
@@ -842,9 +858,10 @@ static PyObject *run(PyObject *self, PyObject *args) {
     if (!ctx_from(&vb, &cb, &gr, &d, &scales, &n_s)) goto done;
     const Py_ssize_t n_own = ownb.len / 32, s = tmb.len / 8, n = n_own + s;
     if (ownb.len % 32 || n_own < 1 || zmb.len != 32 * s || zcb.len != 32 || keep < 1 || max_iter < 1 ||
-        gb.len < 4 * tbb.len || 2 * n > RUN_BATCH || (1 + n_s) * (Py_ssize_t)keep > RUN_BATCH) {
+        gb.len < 4 * tbb.len || tbb.len < 8 * RUN_BATCH || 2 * n > RUN_BATCH || keep > RUN_BATCH ||
+        (1 + n_s) * keep > RUN_BATCH) {
       if (ownb.len % 32 || n_own < 1 || zmb.len != 32 * s || zcb.len != 32 || keep < 1 || max_iter < 1 ||
-          gb.len < 4 * tbb.len) {
+          gb.len < 4 * tbb.len || tbb.len < 8 * RUN_BATCH) {
         PyErr_SetString(PyExc_ValueError, "map run: bad buffer sizes or counts");
         goto done;
       }
@@ -857,11 +874,16 @@ static PyObject *run(PyObject *self, PyObject *args) {
         ret = Py_NewRef(Py_None);
         goto done;
       }
-    r = (run_t *)malloc(sizeof(run_t));
+    r = (run_t *)calloc(1, sizeof(run_t));
+    if (r) {
+      r->cap = RUN_CACHE;
+      r->k = (double(*)[4])malloc(sizeof(double) * 4 * RUN_CACHE);
+      r->t = (double *)malloc(sizeof(double) * RUN_CACHE);
+    }
     handle = malloc(direct_api->size);
     /* pts (2 n, 4) and their loss, thrust, L_t, L_k; the candidates (RUN_BATCH, 4) and theirs */
     work = (double *)malloc(sizeof(double) * (size_t)(16 * n + 8 * RUN_BATCH));
-    if (!r || !handle || !work) {
+    if (!r || !r->k || !r->t || !handle || !work) {
       PyErr_NoMemory();
       goto done;
     }
@@ -929,7 +951,7 @@ static PyObject *run(PyObject *self, PyObject *args) {
       memcpy(cz + 4 * q, pts + 4 * (n + order[q]), 4 * sizeof(double));
       ctv[q] = thr[n + order[q]];
     }
-    int n_iter = 1;
+    long long n_iter = 1;
     while (n_iter < max_iter && k_live > 0 && !(r->n_evals >= max_evals)) {
       /* ThrustMapSearcher._refine (the statements of refine() above) */
       Py_ssize_t kl = 0;
@@ -995,12 +1017,16 @@ static PyObject *run(PyObject *self, PyObject *args) {
       if (!PyErr_Occurred()) ret = Py_NewRef(Py_None);
       goto done;
     }
-    ret = Py_BuildValue("(ddddddddddddiLL)", best_z[0], best_z[1], best_z[2], best_z[3], bl, bt, blt, blk, sl, stv,
+    ret = Py_BuildValue("(ddddddddddddLLL)", best_z[0], best_z[1], best_z[2], best_z[3], bl, bt, blt, blk, sl, stv,
                         slt, slk, n_iter, r->n_evals, r->n_calls);
   }
 done:
   if (have_direct) direct_api->release(handle);
   free(handle);
+  if (r) {
+    free(r->k);
+    free(r->t);
+  }
   free(r);
   free(work);
   PyBuffer_Release(&vb); PyBuffer_Release(&cb); PyBuffer_Release(&ownb); PyBuffer_Release(&zmb);

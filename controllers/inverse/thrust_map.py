@@ -88,6 +88,7 @@ from __future__ import annotations
 import numpy as np
 
 from finsim import gait as gait_mod
+from finsim.controllers.inverse import loss as _loss
 from finsim.controllers.inverse.base import Searcher, check_positive, reversal_flip
 from finsim.controllers.inverse.loss import Objective, SearchResult, gait_of, project_z
 from finsim.controllers.inverse.map_table import ThrustMap, cache_dir, grid_axes, thrust_map  # noqa: F401
@@ -399,7 +400,7 @@ class ThrustMapSearcher(Searcher):
         Why: the Python path's glue between its C calls (about 15 calls into C and numpy
         per search, each touching caches the LSTM has just evicted) cost about 0.2 ms of the
         worst ~0.9 ms search (issue 13)."""
-        if not self.kernel or obj.w_e != 0.0:
+        if not self.kernel or obj.w_e != 0.0 or _loss._objective_kernel is None:  # run needs _pattern's capsule
             return None
         gbuf, tbuf, _, direct = obj.kernel_io()
         if not direct:
@@ -410,7 +411,8 @@ class ThrustMapSearcher(Searcher):
         out = _map_starts.run(self._kernel_values, self._kernel_ctx, np.ascontiguousarray(own, dtype=np.float64),
                               np.ascontiguousarray(z_map, dtype=np.float64), np.ascontiguousarray(t_map, dtype=np.float64),
                               np.ascontiguousarray(obj.z_current, dtype=np.float64), float(obj.target_n), obj.w_t,
-                              obj.w_k, self.keep, self.max_iterations, self.tol_n, min(obj.max_evals, 2 ** 62),
+                              obj.w_k, min(self.keep, 2 ** 62), min(self.max_iterations, 2 ** 62), self.tol_n,
+                              min(obj.max_evals, 2 ** 62),
                               gbuf, tbuf, *direct)
         if out is None:
             return None
