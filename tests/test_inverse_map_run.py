@@ -114,16 +114,9 @@ def test_compiled_run_only_where_it_applies(lstm, monkeypatch):
 
 def test_compiled_run_raises_the_models_error_for_a_non_finite_thrust(lstm):
     """A model whose kernel answers NaN: the model's named error, as on the Python path."""
-    spec = list(lstm.kernel_spec)
-    spec[7] = np.full_like(spec[7], np.nan)  # w_head: every thrust NaN
+    from test_inverse_pattern_kernel import nan_kernel_model
 
-    class Broken:
-        batch_invariant = True
-        kernel_spec = tuple(spec)
-        mean_thrust_n = staticmethod(lstm.mean_thrust_n)
-        fingerprint = None
-
-    s = make_searcher("map", Broken())
+    s = make_searcher("map", nan_kernel_model(lstm))
     assert s.memo == {}
     for fused in (True, False):
         s.fused_run = fused

@@ -341,10 +341,9 @@ def test_direct_kernel_call_is_model_thrust(lstm):
         assert list(memo_a.items()) == list(memo_b.items())
 
 
-@pytest.mark.skipif(pattern._pattern is None, reason="controllers/inverse/_pattern.c not built")
-def test_direct_kernel_call_raises_the_models_error_for_a_non_finite_thrust(lstm):
-    if lstm.kernel_spec is None:
-        pytest.skip("the fused kernel is not on the default path here")
+def nan_kernel_model(lstm):
+    """A model whose direct kernel call answers NaN for every gait (its head's weights NaN),
+    while its own mean_thrust_n is the LSTM's (so a thrust map of it can be built)."""
     spec = list(lstm.kernel_spec)
     spec[7] = np.full_like(spec[7], np.nan)  # w_head: every thrust NaN
 
@@ -352,8 +351,16 @@ def test_direct_kernel_call_raises_the_models_error_for_a_non_finite_thrust(lstm
         batch_invariant = True
         kernel_spec = tuple(spec)
         mean_thrust_n = staticmethod(lstm.mean_thrust_n)
+        fingerprint = None
 
-    s = make_searcher("gps", Broken(), start="current")
+    return Broken()
+
+
+@pytest.mark.skipif(pattern._pattern is None, reason="controllers/inverse/_pattern.c not built")
+def test_direct_kernel_call_raises_the_models_error_for_a_non_finite_thrust(lstm):
+    if lstm.kernel_spec is None:
+        pytest.skip("the fused kernel is not on the default path here")
+    s = make_searcher("gps", nan_kernel_model(lstm), start="current")
     assert s.memo == {}
     with pytest.raises(ValueError, match="mean_thrust_n"):
         s.search(0.8, synthetic.INITIAL_GAIT, 0.9, 0.1)
