@@ -67,14 +67,14 @@ def main(argv=None) -> int:
     p.add_argument("--sweeps", type=int, default=3,
                    help="runs of the whole call sequence (a call's time: its minimum over all)")
     args = p.parse_args(argv)
+    if args.sweeps < 1 or args.repeats < 1:
+        p.error(f"--sweeps = {args.sweeps}, --repeats = {args.repeats}: each must be >= 1")
     one_torch_thread()
     load0 = load_average()
     model = resolve_forward_model(args.model, "--model")
     ref = lstm_reference_ms()
     names = [n.strip() for n in args.searchers.split(",") if n.strip()]
     kinds = [k.strip() for k in args.requests.split(",") if k.strip()]
-    if args.sweeps < 1 or args.repeats < 1:
-        p.error(f"--sweeps = {args.sweeps}, --repeats = {args.repeats}: each must be >= 1")
     lines = ["| requests | searcher | median ms | p99 ms | worst ms | median ms, first sweep | "
              "p99 ms, first sweep | worst ms, first sweep | mean calls | max calls | max gaits | reversals | build s |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]

@@ -62,7 +62,7 @@ def main(argv=None) -> int:
             with np.load(args.out) as old:
                 reqs = list(zip(old["target_n"].tolist(), old["current"], old["w_t"].tolist()))
         except (OSError, KeyError, ValueError) as exc:
-            raise SystemExit(f"--replay: cannot read the requests of {args.out}: {exc}")
+            ap.error(f"--replay: cannot read the requests (target_n, current, w_t) of {args.out}: {exc}")
         rows = [(t, c.copy(), w, s.search(t, c, w, 1 - w)) for t, c, w in reqs]
     else:
         rows = list(requests(s))
