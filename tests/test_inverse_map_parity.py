@@ -258,3 +258,44 @@ def test_refinement_kernels_are_the_numpy_statements_bit_for_bit():
             np.testing.assert_array_equal(scaled, s._scaled_steps(z[rows], nxt))
         finally:
             s.kernel = True
+
+
+_REPLAY_SCRIPT = """
+import sys, numpy as np
+from finsim.controllers.inverse import make_searcher
+from finsim.surrogate import resolve_forward_model
+ref = dict(np.load(sys.argv[1]))
+rows = [int(i) for i in sys.argv[2].split(",")]
+m = resolve_forward_model("lstm", "--model")
+for opts in ({}, {"kernel": False}):
+    s = make_searcher("map", m, **opts)
+    s.memo = None
+    for i in rows:
+        r = s.search(float(ref["target_n"][i]), ref["current"][i], float(ref["w_t"][i]), 1 - float(ref["w_t"][i]))
+        assert r.gait.tobytes() == ref["gait"][i].tobytes(), (opts, i, r.gait, ref["gait"][i])
+print("same")
+"""
+
+
+def test_map_answers_do_not_depend_on_numpys_simd_dispatch():
+    """The recorded answers again with numpy's AVX-512 (and AVX2) loops switched off
+    (``NPY_DISABLE_CPU_FEATURES``), on both paths: among them the 8 requests with tied map
+    losses whose answers, under numpy's ``argpartition`` order, had depended on them."""
+    import os
+    import subprocess
+    import sys
+
+    from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
+
+    from finsim.surrogate import fused
+
+    if not fused.preferred():
+        pytest.skip("recorded with the fused LSTM kernel; another backend rounds differently")
+    off = [f for f in __cpu_dispatch__ if __cpu_features__.get(f)]
+    if not off:
+        pytest.skip("numpy dispatches no SIMD loops beyond its baseline on this CPU")
+    rows = [537, 720, 920, 1003, 1044, 1074, 1103, 1127, 340, 1061] + list(range(0, 1200, 40))
+    env = dict(os.environ, NPY_DISABLE_CPU_FEATURES=" ".join(off))
+    out = subprocess.run([sys.executable, "-c", _REPLAY_SCRIPT, str(REF), ",".join(map(str, rows))],
+                         env=env, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0 and "same" in out.stdout, out.stderr[-2000:]
