@@ -460,6 +460,28 @@ static void domain_from(domain_t *d, const double *lower, const double *upper, c
   }
 }
 
+/* The refinement of one live start, ThrustMapSearcher._refine's statements per row: the map's
+ * gradient at z corrected along s = z - z0 by the secant condition g . s = T(z) - T(z0) (t1,
+ * t0), the Newton step from z into cand + 4 q and the projected scaled steps into the blocks
+ * of kl rows after it. 1; 0 when a point is not finite; -1 when a node is out of range. */
+static int refine_row(const grid_t *gr, const domain_t *d, const double *scales, Py_ssize_t n_s, const double *z,
+                      const double *z0, double t1, double t0, const double *zc, double target, double *cand,
+                      Py_ssize_t kl, Py_ssize_t q) {
+  double t, g[4], sv[4];
+  if (!interp_row(gr, z, &t, g)) return -1;
+  for (int a = 0; a < 4; a++) sv[a] = z[a] - z0[a];
+  double ss = dot4(sv, sv);
+  int sec = ss > 1e-18;
+  double corr = ((t1 - t0) - dot4(g, sv)) / (sec ? ss : 1.0);
+  double w = sec ? corr : 0.0;  /* the correction computed (and added times 0) on every row, as np.where */
+  for (int a = 0; a < 4; a++) g[a] = g[a] + w * sv[a];
+  double *nxt = cand + 4 * q;
+  int finite = newton_row(z, t1, g, zc, target, d, nxt);
+  for (Py_ssize_t i = 0; i < n_s; i++)
+    if (!scaled_row(z, nxt, scales[i], d, cand + 4 * ((1 + i) * kl + q))) finite = 0;
+  return finite;
+}
+
 /* interpolate(values (N, 5), lo, h, i_max, strides, offsets (16,), corner (16, 4) uint8,
  *             z (k, 4), k, thrust (k,), grad (k, 4)) */
 static PyObject *interpolate(PyObject *self, PyObject *args) {
@@ -685,22 +707,12 @@ static PyObject *refine(PyObject *self, PyObject *args) {
       int moved = 0;
       for (int a = 0; a < 4; a++) moved |= fabs(cz[4 * r + a] - pz[4 * r + a]) > 1e-12;
       if (!(fabs(target - ct[r]) > tol && moved)) continue;
-      const double *z = cz + 4 * r, *z0 = pz + 4 * r;
-      double t, g[4], sv[4];
-      if (!interp_row(&gr, z, &t, g)) {
+      int f = refine_row(&gr, &d, scales, n_s, cz + 4 * r, pz + 4 * r, ct[r], pt[r], zc, target, cand, kl, q);
+      if (f < 0) {
         PyErr_SetString(PyExc_ValueError, "refine: node out of range");
         goto done;
       }
-      for (int a = 0; a < 4; a++) sv[a] = z[a] - z0[a];
-      double ss = dot4(sv, sv);
-      int sec = ss > 1e-18;  /* secant correction: g . s = T(z1) - T(z0) */
-      double corr = ((ct[r] - pt[r]) - dot4(g, sv)) / (sec ? ss : 1.0);
-      double w = sec ? corr : 0.0;
-      for (int a = 0; a < 4; a++) g[a] = g[a] + w * sv[a];
-      double *nxt = cand + 4 * q;
-      if (!newton_row(z, ct[r], g, zc, target, &d, nxt)) finite = 0;
-      for (Py_ssize_t i = 0; i < n_s; i++)
-        if (!scaled_row(z, nxt, scales[i], &d, cand + 4 * ((1 + i) * kl + q))) finite = 0;
+      if (!f) finite = 0;
       q++;
     }
     ret = PyLong_FromSsize_t(finite ? kl : -1);
@@ -969,23 +981,8 @@ static PyObject *run(PyObject *self, PyObject *args) {
       if (kl == 0) break;
       for (Py_ssize_t qq = 0, q = 0; q < k_live; q++) {
         if (!live[q]) continue;
-        const double *z = cz + 4 * q, *z0 = pz + 4 * q;
-        double t, g[4], sv[4];
-        if (!interp_row(&gr, z, &t, g)) {
-          ret = Py_NewRef(Py_None);
-          goto done;
-        }
-        for (int a = 0; a < 4; a++) sv[a] = z[a] - z0[a];
-        double ss = dot4(sv, sv);
-        int sec = ss > 1e-18;
-        double corr = ((ctv[q] - ptv[q]) - dot4(g, sv)) / (sec ? ss : 1.0);
-        double w = sec ? corr : 0.0;
-        for (int a = 0; a < 4; a++) g[a] = g[a] + w * sv[a];
-        double *nxt = cand + 4 * qq;
-        int finite = newton_row(z, ctv[q], g, r->zc, target, &d, nxt);
-        for (Py_ssize_t i = 0; i < n_s; i++)
-          if (!scaled_row(z, nxt, scales[i], &d, cand + 4 * ((1 + i) * kl + qq))) finite = 0;
-        if (!finite) {
+        if (refine_row(&gr, &d, scales, n_s, cz + 4 * q, pz + 4 * q, ctv[q], ptv[q], r->zc, target, cand, kl,
+                       qq) <= 0) {  /* a node out of range or a point not finite: the Python path */
           ret = Py_NewRef(Py_None);
           goto done;
         }
