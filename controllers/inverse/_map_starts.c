@@ -460,6 +460,14 @@ static void domain_from(domain_t *d, const double *lower, const double *upper, c
   }
 }
 
+/* A start still live for the next refinement step: farther than tol (N) from the target, and
+ * moved in its last step (some |z - z0| > 1e-12), ThrustMapSearcher._refine's mask. */
+static inline int live_row(const double *z, const double *z0, double t, double target, double tol) {
+  int moved = 0;
+  for (int a = 0; a < 4; a++) moved |= fabs(z[a] - z0[a]) > 1e-12;
+  return fabs(target - t) > tol && moved;
+}
+
 /* The refinement of one live start, ThrustMapSearcher._refine's statements per row: the map's
  * gradient at z corrected along s = z - z0 by the secant condition g . s = T(z) - T(z0) (t1,
  * t0), the Newton step from z into cand + 4 q and the projected scaled steps into the blocks
@@ -695,18 +703,14 @@ static PyObject *refine(PyObject *self, PyObject *args) {
     double *cand = (double *)candb.buf, *lz = (double *)lzb.buf, *lt = (double *)ltb.buf;
     Py_ssize_t kl = 0;
     for (Py_ssize_t r = 0; r < k; r++) {
-      int moved = 0;
-      for (int a = 0; a < 4; a++) moved |= fabs(cz[4 * r + a] - pz[4 * r + a]) > 1e-12;
-      if (fabs(target - ct[r]) > tol && moved) {
+      if (live_row(cz + 4 * r, pz + 4 * r, ct[r], target, tol)) {
         for (int a = 0; a < 4; a++) lz[4 * kl + a] = cz[4 * r + a];
         lt[kl++] = ct[r];
       }
     }
     int finite = 1;
     for (Py_ssize_t q = 0, r = 0; r < k; r++) {
-      int moved = 0;
-      for (int a = 0; a < 4; a++) moved |= fabs(cz[4 * r + a] - pz[4 * r + a]) > 1e-12;
-      if (!(fabs(target - ct[r]) > tol && moved)) continue;
+      if (!live_row(cz + 4 * r, pz + 4 * r, ct[r], target, tol)) continue;
       int f = refine_row(&gr, &d, scales, n_s, cz + 4 * r, pz + 4 * r, ct[r], pt[r], zc, target, cand, kl, q);
       if (f < 0) {
         PyErr_SetString(PyExc_ValueError, "refine: node out of range");
@@ -915,6 +919,7 @@ static PyObject *run(PyObject *self, PyObject *args) {
     double *cand = lk + 2 * n, *cl = cand + 4 * RUN_BATCH, *ct = cl + RUN_BATCH, *clt = ct + RUN_BATCH,
            *clk = clt + RUN_BATCH;
     /* Objective.seed: the map starts' own thrusts (setdefault: the first of equal keys) */
+    if (!run_reserve(r, s)) goto done;
     for (Py_ssize_t i = 0; i < s; i++) {
       double k[4];
       run_key(zm + 4 * i, k);
@@ -970,9 +975,7 @@ static PyObject *run(PyObject *self, PyObject *args) {
       double lz[4 * RUN_BATCH], ltv[RUN_BATCH];
       int live[RUN_BATCH];
       for (Py_ssize_t q = 0; q < k_live; q++) {
-        int moved = 0;
-        for (int a = 0; a < 4; a++) moved |= fabs(cz[4 * q + a] - pz[4 * q + a]) > 1e-12;
-        live[q] = fabs(target - ctv[q]) > tol && moved;
+        live[q] = live_row(cz + 4 * q, pz + 4 * q, ctv[q], target, tol);
         if (live[q]) {
           memcpy(lz + 4 * kl, cz + 4 * q, 4 * sizeof(double));
           ltv[kl++] = ctv[q];

@@ -435,8 +435,9 @@ class Objective:
         the error :meth:`model_thrust` raises for non-finite thrusts ``tbuf[:n]`` of
         ``gbuf[:n]`` (when the kernel ran), or, for a batch with a gait outside the bounds
         (which the kernel does not take), makes the model's own checked call on it into
-        ``tbuf[:n]``."""
-        if self.kernel_spec is None or self.memo is None:
+        ``tbuf[:n]``. Also ``()`` without the compiled ``_pattern`` (the direct call is its
+        code: the map searcher's compiled run reaches it through its capsule)."""
+        if self.kernel_spec is None or self.memo is None or _objective_kernel is None:
             return ()
 
         def err(k: int, kernel_ran: int) -> None:

@@ -88,7 +88,6 @@ from __future__ import annotations
 import numpy as np
 
 from finsim import gait as gait_mod
-from finsim.controllers.inverse import loss as _loss
 from finsim.controllers.inverse.base import Searcher, check_positive, reversal_flip
 from finsim.controllers.inverse.loss import Objective, SearchResult, gait_of, project_z
 from finsim.controllers.inverse.map_table import ThrustMap, cache_dir, grid_axes, thrust_map  # noqa: F401
@@ -400,7 +399,7 @@ class ThrustMapSearcher(Searcher):
         Why: the Python path's glue between its C calls (about 15 calls into C and numpy
         per search, each touching caches the LSTM has just evicted) cost about 0.2 ms of the
         worst ~0.9 ms search (issue 13)."""
-        if not self.kernel or obj.w_e != 0.0 or _loss._objective_kernel is None:  # run needs _pattern's capsule
+        if not self.kernel or obj.w_e != 0.0:
             return None
         gbuf, tbuf, _, direct = obj.kernel_io()
         if not direct:
